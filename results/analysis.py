@@ -24,8 +24,9 @@ import re
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
-import pyarrow.parquet as pq
 
+from results import dataset
+from results.dataset import DatasetError
 from shotsim import Trajectory
 from shotsim.metrics import METRIC_NAMES, PARTS
 
@@ -34,10 +35,6 @@ DATASET_COLUMN = "dataset"
 PARAM_NAMES = tuple(f.name for f in dataclasses.fields(Trajectory))
 PART_SUFFIX = {name: suffix for name, suffix, _ in PARTS}       # "1/3" -> "_1_3", "3/3" -> ""
 _OPS = ("<=", ">=", "!=", "==", "<", ">", "=")
-
-
-class DatasetError(ValueError):
-    """A directory that is not a readable sweep dataset, or a query it cannot answer (one-line message)."""
 
 
 class NoMatchError(DatasetError):
@@ -68,16 +65,16 @@ def sweep_record(dataset_dir: str) -> dict:
         raise DatasetError(f"{dataset_dir}: unreadable sweep.json ({e})") from None
 
 
-def _shards(dataset_dir: str) -> list[str]:
-    d = os.path.join(dataset_dir, "metrics")
-    if not os.path.isdir(dataset_dir):
-        raise DatasetError(f"{dataset_dir}: no such dataset directory")
-    if not os.path.isdir(d):
+def _rows_of(dataset_dir: str) -> pa.Table:
+    """DIR's metrics rows with the `dataset` column; DatasetError unless DIR is a dataset with rows."""
+    if dataset.shard_paths(dataset_dir, "metrics"):
+        t = dataset.read(dataset_dir, "metrics")
+        if DATASET_COLUMN in t.column_names:          # ours wins over a stored column of that name
+            t = t.drop_columns([DATASET_COLUMN])
+        return t.append_column(DATASET_COLUMN, pa.array([dataset_dir] * t.num_rows, pa.string()))
+    if not os.path.isdir(os.path.join(dataset_dir, "metrics")):
         raise DatasetError(f"{dataset_dir}: not a sweep dataset (no metrics/ directory)")
-    names = sorted(n for n in os.listdir(d) if n.endswith(".parquet") and not n.startswith("."))
-    if not names:
-        raise DatasetError(f"{dataset_dir}: the dataset holds no rows yet (metrics/ is empty)")
-    return [os.path.join(d, n) for n in names]
+    raise DatasetError(f"{dataset_dir}: the dataset holds no rows yet (metrics/ is empty)")
 
 
 def load(dirs, where=()) -> pa.Table:
@@ -89,18 +86,7 @@ def load(dirs, where=()) -> pa.Table:
     dirs = list(dict.fromkeys(os.fspath(d) for d in dirs))        # a directory given twice is read once
     if not dirs:
         raise DatasetError("no dataset directory given")
-    tables = []
-    for d in dirs:
-        d = os.fspath(d)
-        for path in _shards(d):
-            try:
-                t = pq.read_table(path)
-            except (OSError, pa.ArrowException) as e:
-                raise DatasetError(f"{path}: unreadable Parquet shard ({e})") from None
-            if DATASET_COLUMN in t.column_names:          # ours wins over a stored column of that name
-                t = t.drop_columns([DATASET_COLUMN])
-            tables.append(t.append_column(DATASET_COLUMN, pa.array([d] * t.num_rows, pa.string())))
-    table = pa.concat_tables(tables, promote_options="permissive")
+    table = pa.concat_tables([_rows_of(d) for d in dirs], promote_options="permissive")
     for need in ("run_id", "path", "section_width_m", "projection_time_s"):
         if need not in table.column_names:
             raise DatasetError(f"{dirs[0]}: not a sweep dataset (no {need} column)")
@@ -348,16 +334,8 @@ def scene_for(dataset_dir: str):
 
 def stored_heightmap(dataset_dir: str, run_id: str):
     """(nf,) float64 m heightmap of `run_id` from DIR/heightmaps/ (mesh face order), or None if not kept."""
-    d = os.path.join(dataset_dir, "heightmaps")
-    if not os.path.isdir(d):
-        return None
-    for n in sorted(os.listdir(d)):
-        if not n.endswith(".parquet") or n.startswith("."):
-            continue
-        t = pq.read_table(os.path.join(d, n), filters=[("run_id", "==", run_id)])
-        if t.num_rows:
-            return np.asarray(t["heightmap_m"][0].as_py(), dtype=np.float64)
-    return None
+    t = dataset.read(dataset_dir, "heightmaps", columns=["heightmap_m"], filters=[("run_id", "==", run_id)])
+    return np.asarray(t["heightmap_m"][0].as_py(), dtype=np.float64) if t.num_rows else None
 
 
 def heightmap_of(row: dict, scene=None, *, sim=None):

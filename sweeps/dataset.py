@@ -16,14 +16,15 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from results import dataset as reader
 from shotsim import Trajectory
+from shotsim.atomic import TMP_MARK, atomic_path, is_temp, write_text  # noqa: F401 (TMP_MARK: sweeps.grad)
 from shotsim.metrics import METRIC_NAMES, PARTS
 
 METRIC_COLUMNS = tuple(m + suffix for _, suffix, _ in PARTS for m in METRIC_NAMES)
 EXTRA_COLUMNS = ("section_width_m", "section_y_lo_m", "section_y_hi_m", "projection_time_s")
 PROVENANCE_COLUMNS = ("mesh_sha256", "shotsim_version", "jax_version", "device_kind", "batch_wall_s",
                       "batch_id", "created_unix_s")
-TMP_MARK = ".tmp-"
 
 
 class SweepDirError(ValueError):
@@ -57,17 +58,14 @@ def shard_name(run_ids) -> str:
     return "part-" + hashlib.sha256("\n".join(sorted(run_ids)).encode()).hexdigest()[:20] + ".parquet"
 
 
-def _atomic_parquet(table: pa.Table, path: str) -> None:
-    d, name = os.path.split(path)
-    tmp = os.path.join(d, f"{TMP_MARK}{os.getpid()}-{name}.partial")   # no glob *.parquet matches it
-    try:
+def write_parquet(table: pa.Table, path: str) -> None:
+    """Write one shard atomically and durably (fsync before the rename; its temporary name is skipped by
+    every reader, shotsim.atomic.is_temp)."""
+    with atomic_path(path, fsync=True) as tmp:
         pq.write_table(table, tmp)
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+
+
+_atomic_parquet = write_parquet      # the name sweeps.grad still calls
 
 
 def check_dir(out_dir: str, record: dict) -> bool:
@@ -106,30 +104,21 @@ def prepare_dir(out_dir: str, record: dict, *, keep_heightmaps: bool) -> None:
     if keep_heightmaps:
         os.makedirs(os.path.join(out_dir, "heightmaps"), exist_ok=True)
     if not exists:
-        path = os.path.join(out_dir, "sweep.json")
-        tmp = path + f"{TMP_MARK}{os.getpid()}"
-        with open(tmp, "w") as fh:
-            json.dump(record, fh, indent=2, sort_keys=True)
-        os.replace(tmp, path)
+        write_text(os.path.join(out_dir, "sweep.json"), json.dumps(record, indent=2, sort_keys=True))
     landed = set(os.listdir(os.path.join(out_dir, "metrics")))
     for sub in ("metrics", "heightmaps"):
         d = os.path.join(out_dir, sub)
         if os.path.isdir(d):
             for n in os.listdir(d):
-                if n.startswith(TMP_MARK) or (sub == "heightmaps" and n not in landed):
+                if is_temp(n) or (sub == "heightmaps" and n not in landed):
                     os.unlink(os.path.join(d, n))
 
 
 def done_run_ids(out_dir: str) -> set[str]:
-    """run_ids already in DIR/metrics (complete shards only)."""
-    d = os.path.join(out_dir, "metrics")
-    if not os.path.isdir(d):
+    """run_ids already in DIR/metrics (complete shards only); empty when DIR does not exist yet."""
+    if not os.path.isdir(out_dir):
         return set()
-    ids = set()
-    for n in sorted(os.listdir(d)):
-        if n.endswith(".parquet") and not n.startswith(TMP_MARK):
-            ids.update(pq.read_table(os.path.join(d, n), columns=["run_id"]).column(0).to_pylist())
-    return ids
+    return set(reader.read(out_dir, "metrics", columns=["run_id"])["run_id"].to_pylist())
 
 
 def write_batch(out_dir: str, trajs, ids, metrics: dict, steps, *, provenance: dict, heightmaps=None) -> str:
@@ -139,7 +128,7 @@ def write_batch(out_dir: str, trajs, ids, metrics: dict, steps, *, provenance: d
     if heightmaps is not None:
         hm = np.asarray(heightmaps, np.float32)
         col = pa.FixedSizeListArray.from_arrays(pa.array(hm.reshape(-1)), hm.shape[1])
-        _atomic_parquet(pa.table({"run_id": pa.array(list(ids)), "heightmap_m": col}),
+        write_parquet(pa.table({"run_id": pa.array(list(ids)), "heightmap_m": col}),
                         os.path.join(out_dir, "heightmaps", name))
     cols = {"run_id": list(ids)}
     for f in _param_fields():
@@ -155,12 +144,10 @@ def write_batch(out_dir: str, trajs, ids, metrics: dict, steps, *, provenance: d
         cols[c] = [v] * n
     cols["batch_id"] = [name[5:-8]] * n
     table = pa.table(cols, schema=metrics_schema())
-    _atomic_parquet(table, os.path.join(out_dir, "metrics", name))
+    write_parquet(table, os.path.join(out_dir, "metrics", name))
     return name
 
 
 def read_metrics(out_dir: str) -> pa.Table:
-    """The whole metrics dataset as one table."""
-    import pyarrow.dataset as ds
-    return ds.dataset(os.path.join(out_dir, "metrics"), format="parquet",
-                      exclude_invalid_files=True).to_table()
+    """The whole metrics dataset of DIR as one table (results.dataset.read, complete shards only)."""
+    return reader.read(out_dir, "metrics")
