@@ -10,6 +10,7 @@ axes x/y/z), vectorised over any leading shape; tests check it against Pinocchio
 from __future__ import annotations
 
 import functools
+import math
 import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -21,6 +22,9 @@ ROBOT_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "robots")
 # URDFs carry no acceleration limits. Estimate: each axis reaches its rated speed in T_ACCEL seconds
 # (heavy IRB 6700 ~0.5 s, light IRB 1200 ~0.25 s), i.e. a_max = v_max / T_ACCEL. Documented in docs/planner.md.
 T_ACCEL = {"irb6700": 0.5, "irb1200": 0.25}
+# Largest change of any joint between two consecutive targets, rad: the planner plans no move that swings a joint
+# further, and the robot link (robot_link.joint_plan) refuses such a jump before sending it or executing it.
+DEFAULT_MAX_JUMP_RAD = math.radians(60.0)
 _AXES = {"1 0 0": 0, "0 1 0": 1, "0 0 1": 2}
 
 

@@ -27,7 +27,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from robot_link.plan import DEFAULT_MAX_JUMP_RAD
+from planner.robot import DEFAULT_MAX_JUMP_RAD
 
 METHODS = ("dfs-norm", "dfs-maxdiff", "optimal")
 COSTS = ("travel", "time")
@@ -119,7 +119,7 @@ def linear_graph(ik_fn: Callable, W_T_tcp: np.ndarray, *, speed: float = 0.5, v_
     ik_fn: W_T_tcp (n, 4, 4) -> planner.ik.IKResult (e.g. lambda T: ik_tcp(robot, cell, T, car_y)).
     W_T_tcp: (L, 4, 4) target poses, m. speed: TCP speed, m/s (time cost). v_max: (6,) rad/s joint speed limits
     (time cost; None: TCP speed only). max_move_rad: largest change of any joint over one move (the robot
-    link refuses more: robot_link.plan.DEFAULT_MAX_JUMP_RAD); a move that swings a joint further, as near the
+    link refuses more: planner.robot.DEFAULT_MAX_JUMP_RAD); a move that swings a joint further, as near the
     wrist singularity, is no edge. Returns a Graph whose nodes are the valid IK solutions of each target.
     """
     T = np.asarray(W_T_tcp, dtype=np.float64)

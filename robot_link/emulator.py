@@ -27,7 +27,7 @@ from robot_link.cartesian import linear_vias
 from robot_link.faults import GARBAGE, FaultPlan
 from robot_link.link import DEFAULT_HOST, DEFAULT_PORT, Endpoint, LinkClosed, LinkTimeout
 from robot_link.motion import CORNER_S, LOOKAHEAD, TICK_S, Executor
-from robot_link.plan import DEFAULT_MAX_JUMP_RAD, limit_violation, robot_limits
+from robot_link.joint_plan import DEFAULT_MAX_JUMP_RAD, limit_violation, robot_limits
 
 log = logging.getLogger(__name__)
 LOG_COLUMNS = ("t_s", "seq", "j1", "j2", "j3", "j4", "j5", "j6", "tcp_x", "tcp_y", "tcp_z", "axis_x", "axis_y",
@@ -45,7 +45,7 @@ def _refuse_native(sock):
 
 class Emulator:
     def __init__(self, *, protocol: str = "native", role: str = "server", host: str = DEFAULT_HOST,
-                 port: int = DEFAULT_PORT, robot: str = "irb6700", cell=None, faults: FaultPlan | None = None,
+                 port: int = DEFAULT_PORT, robot: str = "irb6700", plan=None, faults: FaultPlan | None = None,
                  time_scale: float = 1.0, capacity: int = DEFAULT_CAPACITY, max_jump_rad: float = DEFAULT_MAX_JUMP_RAD,
                  tick_s: float = TICK_S, lookahead: int = LOOKAHEAD, corner_s: float = CORNER_S,
                  retry_s: float = 0.05, idle_timeout_s: float = P.IDLE_TIMEOUT_S, exit_when_done: bool = True,
@@ -53,9 +53,9 @@ class Emulator:
         if protocol not in ("native", "simple-message"):
             raise ValueError(f"protocol must be native or simple-message, got {protocol!r}")
         self.protocol, self.role = protocol, role
-        self.lim = robot_limits(cell.robot if cell is not None else robot)
-        self.cell = cell
-        self.tool = cell.tool if cell is not None else np.eye(4)
+        self.lim = robot_limits(plan.robot if plan is not None else robot)
+        self.plan = plan              # robot_link.joint_plan.Plan: its tool and section bases place the log
+        self.tool = plan.tool if plan is not None else np.eye(4)
         fk = lambda q: (self.lim.fk(q) @ self.tool)[..., :3, 3]
         self.ex = Executor(self.lim.v_max, self.lim.a_max, fk_tcp=fk, tick_s=tick_s, lookahead=lookahead,
                            corner_s=corner_s)
@@ -393,8 +393,8 @@ class Emulator:
         spray = np.array([r[3] for r in rows], dtype=bool)
         sec = np.array([r[4] for r in rows], dtype=np.int64)
         T = self.lim.fk(q) @ self.tool
-        if self.cell is not None:
-            W = np.stack([self.cell.base_for(s) for s in sec])
+        if self.plan is not None:
+            W = np.stack([self.plan.base_for(s) for s in sec])
             T = W @ T
         return {"t_s": t, "seq": seq, "q": q, "tcp": T[:, :3, 3], "axis": T[:, :3, 2], "spray": spray}
 

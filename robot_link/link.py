@@ -3,6 +3,8 @@ with a timeout, the side that connected is the side that reconnects.
 
 `Endpoint(role, host, port)`: role "server" listens (loopback by default) and accepts one peer; while that
 peer is connected, further connections are refused (`refuse` callback gets the socket, then it is closed).
+A newcomer is held for `grace_s` first: when the active connection ends meanwhile (the same peer reconnecting
+after a drop that this side has not read yet), the newcomer becomes the next connection instead of being refused.
 Role "client" connects, retrying every `retry_s` until `deadline`.
 """
 from __future__ import annotations
@@ -15,6 +17,7 @@ DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 11000            # abb_driver's motion port; the native protocol uses it too unless told
 CONNECT_TIMEOUT_S = 2.0
 SEND_TIMEOUT_S = 2.0
+REFUSE_GRACE_S = 0.5
 
 
 class LinkClosed(ConnectionError):
@@ -29,10 +32,12 @@ class Endpoint:
     """A listening socket or a connect target. `port` is the bound port (resolved when 0 was asked)."""
 
     def __init__(self, role: str, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, *, retry_s: float = 0.05,
-                 refuse=None):
+                 refuse=None, grace_s: float = REFUSE_GRACE_S):
         if role not in ("server", "client"):
             raise ValueError(f"role must be server or client, got {role!r}")
         self.role, self.host, self.retry_s, self.refuse = role, host, float(retry_s), refuse
+        self.grace_s = float(grace_s)
+        self.held = []                  # (socket, time.monotonic() accepted): newcomers while a peer is active
         self.listener = None
         self.port = int(port)
         if role == "server":
@@ -50,6 +55,8 @@ class Endpoint:
             if time.monotonic() > deadline:
                 raise LinkTimeout(f"no connection to {self.host}:{self.port} in time")
             if self.role == "server":
+                if self.held:
+                    return Conn(self.held.pop(0)[0], self)
                 try:
                     s, _ = self.listener.accept()
                 except (socket.timeout, BlockingIOError):
@@ -63,17 +70,22 @@ class Endpoint:
         raise LinkClosed("stopped")
 
     def refuse_pending(self) -> None:
-        """Server: turn away every connection waiting in the backlog (one controller at a time)."""
+        """Server, while a peer is active: hold every connection waiting in the backlog, and turn away those held
+        for longer than grace_s (one controller at a time)."""
         if self.listener is None:
             return
+        now = time.monotonic()
         while True:
             r, _, _ = select.select([self.listener], [], [], 0)
             if not r:
-                return
+                break
             try:
                 s, _ = self.listener.accept()
             except OSError:
-                return
+                break
+            self.held.append((s, now))
+        while self.held and now - self.held[0][1] >= self.grace_s:
+            s = self.held.pop(0)[0]
             try:
                 s.settimeout(0.2)
                 if self.refuse is not None:
@@ -84,6 +96,9 @@ class Endpoint:
                 s.close()
 
     def close(self) -> None:
+        for s, _ in self.held:
+            s.close()
+        self.held = []
         if self.listener is not None:
             self.listener.close()
             self.listener = None

@@ -18,7 +18,7 @@ import numpy as np
 from robot_link import protocol as P
 from robot_link import simple_message as SM
 from robot_link.link import DEFAULT_HOST, DEFAULT_PORT, Endpoint, LinkClosed, LinkTimeout
-from robot_link.plan import DEFAULT_MAX_JUMP_RAD, check_plan, robot_limits
+from robot_link.joint_plan import DEFAULT_MAX_JUMP_RAD, check_plan, robot_limits
 
 log = logging.getLogger(__name__)
 
@@ -37,7 +37,7 @@ class Summary(NamedTuple):
 
 
 class Sender:
-    """Send `plan` (robot_link.plan.Plan). progress(acked, executed, n) is called on every change."""
+    """Send `plan` (robot_link.joint_plan.Plan). progress(acked, executed, n) is called on every change."""
 
     def __init__(self, plan, *, protocol: str = "native", role: str = "server", host: str = DEFAULT_HOST,
                  port: int = DEFAULT_PORT, batch: int = 10, timeout_s: float = 600.0, retry_s: float = 0.05,

@@ -53,7 +53,7 @@ def execute_on_emulator(plan_dir: str, log_path: str) -> dict:
     controller, runs the points as fast as the host allows (its log keeps the robot's time) and writes
     log_path (robot_link.emulator.LOG_COLUMNS). Returns a summary dict."""
     from robot_link.emulator import Emulator
-    from robot_link.plan import load_plan
+    from robot_link.joint_plan import load_plan
     from robot_link.sender import Sender
     from shotsim_cli.send_cmd import Bar
 
@@ -62,7 +62,7 @@ def execute_on_emulator(plan_dir: str, log_path: str) -> dict:
           f"--plan {plan_dir} --time-scale 0 --log {log_path}", flush=True)
     bar = Bar(plan.n)
     sender = Sender(plan, role="server", host="127.0.0.1", port=0, progress=bar)
-    em = Emulator(role="client", host="127.0.0.1", port=sender.port, cell=plan, time_scale=math.inf)
+    em = Emulator(role="client", host="127.0.0.1", port=sender.port, plan=plan, time_scale=math.inf)
     t0 = time.monotonic()
     em.start()
     try:

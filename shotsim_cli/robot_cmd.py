@@ -33,13 +33,13 @@ def add_arguments(p) -> None:
 def run(args) -> int:
     from robot_link.emulator import Emulator
     from robot_link.faults import parse_fault_plan
-    from robot_link.plan import load_plan
+    from robot_link.joint_plan import load_plan
 
     faults = parse_fault_plan(args.fault_plan)
-    cell = load_plan(args.plan) if args.plan else None
+    plan = load_plan(args.plan) if args.plan else None
     if args.time_scale < 0 or not math.isfinite(args.time_scale):
         raise ValueError(f"--time-scale must be >= 0, got {args.time_scale}")
-    em = Emulator(protocol=args.protocol, role=args.role, host=args.host, port=args.port, robot=args.robot, cell=cell,
+    em = Emulator(protocol=args.protocol, role=args.role, host=args.host, port=args.port, robot=args.robot, plan=plan,
                   faults=faults, time_scale=args.time_scale or math.inf, capacity=args.capacity)
     where = f"listening on {args.host}:{em.port}" if args.role == "server" else f"connecting to {args.host}:{args.port}"
     print(f"emulate  {em.lim.name} ({args.protocol}), {where}", file=sys.stderr, flush=True)

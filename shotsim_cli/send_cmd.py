@@ -28,7 +28,7 @@ def add_arguments(p) -> None:
     add_link_arguments(p, peer="controller")
     p.add_argument("--batch", type=int, default=10, help="points per acknowledged batch, 1..50 (default: %(default)s)")
     p.add_argument("--timeout", type=float, default=3600.0, help="give up after this many seconds (default: %(default)s)")
-    from robot_link.plan import DEFAULT_MAX_JUMP_RAD
+    from robot_link.joint_plan import DEFAULT_MAX_JUMP_RAD
 
     p.add_argument("--max-jump-deg", type=float, default=round(math.degrees(DEFAULT_MAX_JUMP_RAD), 6),
                    help="largest joint change between consecutive points, deg (default: %(default)s)")
@@ -62,7 +62,7 @@ class Bar:
 
 
 def run(args) -> int:
-    from robot_link.plan import load_plan
+    from robot_link.joint_plan import load_plan
     from robot_link.sender import Sender
 
     plan = load_plan(args.plan_dir)

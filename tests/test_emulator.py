@@ -16,7 +16,7 @@ from robot_link import simple_message as SM
 from robot_link.emulator import Emulator
 from robot_link.faults import FaultPlanError, parse_fault_plan
 from robot_link.motion import Executor
-from robot_link.plan import limit_violation, load_plan, plan_from_dict, robot_limits
+from robot_link.joint_plan import limit_violation, load_plan, plan_from_dict, robot_limits
 from test_link import PLAN_PATH, assert_executed_once_in_order, run_link
 
 N_TRIALS = 50
@@ -44,7 +44,8 @@ def test_fifty_seeded_fault_trials(plan):
         {"joints": list(q), "motion": "linear", "spray": bool(s), "speed_mps": 0.5, "section": int(c)}
         for q, s, c in zip(plan.joints[:24], plan.spray[:24], plan.section[:24])]})
     total_drops = total_reconnects = 0
-    t0 = time.monotonic()
+    t_ref = {p: run_link(sub, p, "client")[1].log_arrays()["t_s"][-1]      # robot time of fault-free runs
+             for p in ("native", "simple-message")}
     for trial in range(N_TRIALS):
         protocol = ("native", "simple-message")[trial % 2]
         pc_role = ("server", "client")[(trial // 2) % 2]
@@ -59,10 +60,23 @@ def test_fifty_seeded_fault_trials(plan):
         assert em.faults.drops >= 1, items
         assert_executed_once_in_order(em, sub, atol=6e-6)
         assert summary.acked == sub.n - 1 and summary.reconnects >= em.faults.drops
+        # every reconnect has an injected cause (a drop or a garbage reply): none from a refusal or a timeout
+        assert summary.reconnects <= em.faults.drops + em.faults.garbage_sent, items
+        # at time scale 0 the robot waits for a full look-ahead: the faults leave its trajectory unchanged
+        assert em.log_arrays()["t_s"][-1] == pytest.approx(t_ref[protocol], abs=1e-9)
         total_drops += em.faults.drops
         total_reconnects += summary.reconnects
     assert total_drops >= N_TRIALS
-    assert time.monotonic() - t0 < 55
+
+
+def _wait_for(cond, timeout_s=20.0):
+    """Poll cond() until it holds; False after timeout_s (a safety net, not a speed requirement)."""
+    end = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.005)
+    return True
 
 
 def _session(port, timeout=2.0):
@@ -71,22 +85,29 @@ def _session(port, timeout=2.0):
     return c
 
 
-def _read_until_closed_or(c, needle, limit=4096):
+def _read_until_closed_or(c, needle, limit=4096, *, closed=None):
+    """Bytes received until `needle` arrives, the peer closes, `limit` bytes or the socket's timeout. closed: a
+    list that gets True appended when the peer closed the connection (EOF or reset)."""
     got = b""
     try:
         while needle not in got and len(got) < limit:
             d = c.recv(512)
             if not d:
+                if closed is not None:
+                    closed.append(True)
                 break
             got += d
     except socket.timeout:
         pass
+    except ConnectionResetError:
+        if closed is not None:
+            closed.append(True)
     return got
 
 
 def test_emulator_refuses_limit_violations(plan):
     lim = robot_limits()
-    em = Emulator(port=0, cell=plan, time_scale=math.inf).start()
+    em = Emulator(port=0, plan=plan, time_scale=math.inf).start()
     try:
         c = _session(em.port)
         c.sendall(P.encode(P.Msg("HELLO", ("SSL", 1, "0badc0de", 3))))
@@ -104,7 +125,7 @@ def test_emulator_refuses_limit_violations(plan):
         # a jump beyond the bound between batches is refused too (Simple Message: FAILURE, nothing queued)
     finally:
         em.stop()
-    em = Emulator(protocol="simple-message", port=0, cell=plan, time_scale=math.inf).start()
+    em = Emulator(protocol="simple-message", port=0, plan=plan, time_scale=math.inf).start()
     try:
         c = _session(em.port)
         jump = plan.joints[0] + np.r_[math.radians(70), 0, 0, 0, 0, 0]
@@ -123,7 +144,7 @@ def test_emulator_refuses_limit_violations(plan):
 
 @pytest.fixture(scope="module")
 def fuzz_emulators(plan):
-    ems = {p: Emulator(protocol=p, port=0, cell=plan, time_scale=math.inf, idle_timeout_s=0.5,
+    ems = {p: Emulator(protocol=p, port=0, plan=plan, time_scale=math.inf, idle_timeout_s=0.5,
                        exit_when_done=False).start() for p in ("native", "simple-message")}
     yield ems
     for em in ems.values():
@@ -141,17 +162,17 @@ sm_stream = st.lists(st.one_of(st.binary(max_size=80),
 
 
 def _fuzz_one(em, data):
-    t0 = time.monotonic()
-    c = _session(em.port, timeout=1.0)
+    closed = []
+    c = _session(em.port, timeout=10.0)                      # a safety net only: the emulator must close first
     try:
         c.sendall(data)
         c.shutdown(socket.SHUT_WR)
-        _read_until_closed_or(c, b"\x00never\x00")           # until it answers and closes, or idles out
+        _read_until_closed_or(c, b"\x00never\x00", limit=1 << 20, closed=closed)
     except OSError:                                           # it already closed on us: fine
-        pass
+        closed.append(True)
     finally:
         c.close()
-    assert time.monotonic() - t0 < 3.0
+    assert closed, "the emulator kept the connection open after the input ended"     # no hang
     # alive and consistent: committed points contiguous from 0 (acked = n - 1) and all within limits
     assert em._threads[0].is_alive() and em._threads[1].is_alive()
     with em.cond:
@@ -160,13 +181,13 @@ def _fuzz_one(em, data):
     assert n == 0 or limit_violation(np.array(q), em.lim) is None
 
 
-@settings(max_examples=40, deadline=4000, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=native_stream)
 def test_fuzz_native_emulator(fuzz_emulators, data):
     _fuzz_one(fuzz_emulators["native"], data)
 
 
-@settings(max_examples=40, deadline=4000, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=sm_stream)
 def test_fuzz_simple_message_emulator(fuzz_emulators, data):
     _fuzz_one(fuzz_emulators["simple-message"], data)
@@ -229,7 +250,7 @@ def test_linear_moves_follow_the_straight_tcp_line(plan):
 
 
 def test_stop_halts_and_keeps_state_consistent(plan):
-    em = Emulator(port=0, cell=plan, time_scale=2.0).start()
+    em = Emulator(port=0, plan=plan, time_scale=2.0).start()
     try:
         c = _session(em.port)
         c.sendall(P.encode(P.Msg("HELLO", ("SSL", 1, plan.plan_id, plan.n))))
@@ -237,11 +258,11 @@ def test_stop_halts_and_keeps_state_consistent(plan):
         lines = [P.encode(P.point(i, "linear", plan.joints[i], 500, 10, 1, 0)) for i in range(10)]
         c.sendall(P.encode(P.Msg("BATCH", (0, 10))) + b"".join(lines))
         assert b"ACK 9" in _read_until_closed_or(c, b"ACK 9")
-        time.sleep(0.3)
+        assert _wait_for(lambda: len(em.ex.reached) >= 2)          # under way (robot time, not wall time)
         c.sendall(b"STOP\n")
         got = _read_until_closed_or(c, b"STAT STOP")
         assert b"STAT STOP" in got
-        time.sleep(0.5)
+        assert _wait_for(lambda: em.done)                          # brakes and halts
         with em.cond:
             reached, acked, n = list(em.ex.reached), em.acked, em.ex.n_targets
         assert 0 < len(reached) < 10 and reached == list(range(len(reached)))

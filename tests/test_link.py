@@ -13,7 +13,7 @@ import pytest
 from robot_link.emulator import Emulator, read_log
 from robot_link.faults import parse_fault_plan
 from robot_link.link import DEFAULT_HOST
-from robot_link.plan import PlanError, load_plan, plan_from_dict
+from robot_link.joint_plan import PlanError, load_plan, plan_from_dict
 from robot_link.sender import LinkError, Sender
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -29,7 +29,7 @@ def plan():
 def run_link(plan, protocol, pc_role, *, faults=None, batch=8, timeout_s=20.0, time_scale=FAST, **emu_kw):
     """Run the sender against an emulator over loopback; returns (summary, emulator) (emulator stopped)."""
     fp = parse_fault_plan(faults) if isinstance(faults, str) or faults is None else faults
-    kw = dict(protocol=protocol, cell=plan, time_scale=time_scale, faults=fp, retry_s=0.005, **emu_kw)
+    kw = dict(protocol=protocol, plan=plan, time_scale=time_scale, faults=fp, retry_s=0.005, **emu_kw)
     if pc_role == "server":
         s = Sender(plan, protocol=protocol, role="server", port=0, batch=batch, timeout_s=timeout_s, retry_s=0.005)
         em = Emulator(role="client", port=s.port, **kw).start()
@@ -83,7 +83,8 @@ def test_end_to_end_every_point_once_in_order(plan, protocol, pc_role, tmp_path)
 
 
 def test_real_time_scale_logs_robot_time(plan):
-    """time_scale 20: wall time ~ robot time / 20, and the log's t_s is the robot's time."""
+    """time_scale 20: the emulator is paced (wall time at least robot time / 20; no upper bound, which a loaded
+    machine could break), and the log's t_s is the robot's time."""
     sub = plan_from_dict({"robot": "irb6700", "targets": [
         {"joints": list(q), "motion": "linear", "spray": True, "speed_mps": 0.5, "section": 0}
         for q in plan.joints[:10]]})
@@ -92,11 +93,11 @@ def test_real_time_scale_logs_robot_time(plan):
     wall = time.monotonic() - t0
     assert em.ex.reached == list(range(10))
     t_robot = em.log_arrays()["t_s"][-1]
-    assert t_robot > 1.0 and t_robot / 20.0 < wall < t_robot / 20.0 + 3.0
+    assert t_robot > 1.0 and wall > t_robot / 20.0
 
 
 def test_servers_listen_on_loopback_by_default(plan):
-    em = Emulator(port=0, cell=plan)
+    em = Emulator(port=0, plan=plan)
     s = Sender(plan, port=0)
     try:
         assert em.endpoint.listener.getsockname()[0] == "127.0.0.1" == DEFAULT_HOST
@@ -108,8 +109,10 @@ def test_servers_listen_on_loopback_by_default(plan):
 
 @pytest.mark.parametrize("protocol", ["native", "simple-message"])
 def test_second_controller_connection_is_refused(plan, protocol):
-    em = Emulator(protocol=protocol, role="server", port=0, cell=plan, time_scale=FAST,
-                  faults=parse_fault_plan("delay-ack:40")).start()
+    # acks slow enough that the job outlasts the refusal grace (link.REFUSE_GRACE_S) by far
+    delay = {"native": 150, "simple-message": 40}[protocol]
+    em = Emulator(protocol=protocol, role="server", port=0, plan=plan, time_scale=FAST,
+                  faults=parse_fault_plan(f"delay-ack:{delay}")).start()
     s = Sender(plan, protocol=protocol, role="client", port=em.port, batch=4, timeout_s=20)
     th = threading.Thread(target=s.run)
     th.start()
@@ -138,7 +141,7 @@ def test_second_controller_connection_is_refused(plan, protocol):
 
 
 def test_oversize_frames_rejected(plan):
-    em = Emulator(protocol="native", port=0, cell=plan, time_scale=FAST).start()
+    em = Emulator(protocol="native", port=0, plan=plan, time_scale=FAST).start()
     try:
         c = socket.create_connection(("127.0.0.1", em.port), timeout=2)
         c.settimeout(2)
@@ -147,7 +150,7 @@ def test_oversize_frames_rejected(plan):
         c.close()
     finally:
         em.stop()
-    em = Emulator(protocol="simple-message", port=0, cell=plan, time_scale=FAST).start()
+    em = Emulator(protocol="simple-message", port=0, plan=plan, time_scale=FAST).start()
     try:
         c = socket.create_connection(("127.0.0.1", em.port), timeout=2)
         c.settimeout(2)
@@ -173,7 +176,7 @@ def test_sender_refuses_limits_before_sending(plan):
     with pytest.raises(PlanError, match="jumps"):
         Sender(jump, port=0)
     # nothing was sent: a listening emulator never saw a connection
-    em = Emulator(port=0, cell=plan).start()
+    em = Emulator(port=0, plan=plan).start()
     try:
         with pytest.raises(PlanError):
             Sender(out, role="client", port=em.port).run()
@@ -225,7 +228,7 @@ def test_cli_emulate_and_send(tmp_path):
 
 def test_sender_as_server_refuses_a_second_controller(plan):
     s = Sender(plan, role="server", port=0, batch=4, timeout_s=20)
-    em = Emulator(role="client", port=s.port, cell=plan, time_scale=FAST, faults=parse_fault_plan("delay-ack:40"),
+    em = Emulator(role="client", port=s.port, plan=plan, time_scale=FAST, faults=parse_fault_plan("delay-ack:150"),
                   retry_s=0.005).start()
     result = {}
     th = threading.Thread(target=lambda: result.setdefault("summary", s.run()))

@@ -64,7 +64,7 @@ def test_plan_passes_robot_link_checks_and_collisions(planned, robot_cell, defau
     out, plan, _ = planned
     robot, cell = robot_cell
     from planner.collision import CollisionWorld
-    from robot_link.plan import check_plan, load_plan, robot_limits
+    from robot_link.joint_plan import check_plan, load_plan, robot_limits
     import trimesh
 
     p = load_plan(str(out))

@@ -1,5 +1,6 @@
-"""The execution plan as the robot link sees it (plan.json of the planner, issue 5 item 7), the robot's
-limits and kinematics, and the limits check both the sender and the emulator run before accepting points.
+"""The joint plan as the robot link sees it: the joint targets of the planner's plan.json (issue 5 item 7), the
+robot's limits and kinematics (from planner.robot), and the limits check both the sender and the emulator run
+before accepting points. The link depends on the planner, never the other way round.
 
 plan.json keys used: `robot`, `tool` (flange_T_tcp 4x4), `base_pose` (W_T_base 4x4 of the first section),
 `targets` [{`joints` [6 rad], `motion` "joint"|"linear", `spray` bool, `speed_mps`, `section` int}], `sections`
@@ -15,7 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-DEFAULT_MAX_JUMP_RAD = math.radians(60.0)    # largest joint change between consecutive points, any joint
+from planner.robot import DEFAULT_MAX_JUMP_RAD, load_robot
+
+__all__ = ["DEFAULT_MAX_JUMP_RAD", "MOTIONS", "Plan", "PlanError", "RobotLimits", "check_plan", "limit_violation",
+           "load_plan", "plan_from_dict", "robot_limits"]
 MOTIONS = ("joint", "linear")
 
 
@@ -37,8 +41,6 @@ class RobotLimits:
 
 def robot_limits(name: str = "irb6700") -> RobotLimits:
     """Limits and forward kinematics of a shipped robot (planner.robot, the URDF in planner/robots/)."""
-    from planner.robot import load_robot
-
     r = load_robot(name)
     return RobotLimits(r.name, np.asarray(r.q_lower), np.asarray(r.q_upper), np.asarray(r.v_max),
                        np.asarray(r.a_max), r.base_T_flange)
