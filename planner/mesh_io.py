@@ -14,12 +14,13 @@ import logging
 import os
 import re
 import struct
-import tempfile
 
 import numpy as np
 import trimesh
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
+
+from shotsim.atomic import write_bytes
 
 log = logging.getLogger(__name__)
 
@@ -262,16 +263,7 @@ def save_mesh(mesh: trimesh.Trimesh, path: str | os.PathLike) -> None:
     if ext == "obj":
         kw = {"include_normals": False, "include_texture": False}
     data = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).export(file_type=ext, **kw)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix="." + ext, dir=os.path.dirname(os.path.abspath(path)))
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data.encode() if isinstance(data, str) else data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_bytes(path, data.encode() if isinstance(data, str) else data)
 
 
 def raw_face_sizes(raw: bytes, ext: str) -> np.ndarray | None:

@@ -1,8 +1,8 @@
 """File exports of one simulation: per-step table (Parquet), meshes (PLY) and JSON summaries.
 
 Conventions (SPEC §3): world frame y along the tunnel, z up, x across; SI units (m, s, m³). Every writer is
-atomic: it writes to a temporary name in the target directory and then `os.replace`s it, so a reader never
-sees a half-written file.
+atomic (shotsim.atomic: a temporary name in the target directory, then `os.replace`), so a reader never sees
+a half-written file; the target's directory is created if missing.
 
 Public API:
 - `write_steps_parquet(path, t_s, tcp, axis, nozzle, volume_m3)` / `read_steps_parquet(path)`
@@ -11,15 +11,17 @@ Public API:
 - `write_shotcrete_ply(path, vertices_after, faces, heightmap_vertex_m)`
 - `read_ply_vertex_property(path, name)`
 - `write_json(path, obj)` / `to_jsonable(obj)`
+- `write_npy(path, array)`
 """
 from __future__ import annotations
 
 import json
 import math
 import os
-import tempfile
 
 import numpy as np
+
+from shotsim.atomic import atomic_path, write_bytes
 
 STEP_COLUMNS = (
     "t_s",
@@ -33,29 +35,6 @@ DEFAULT_CMAP = "viridis"
 
 
 # ---------------------------------------------------------------------------------------------- helpers
-def _tmp_path(path: str) -> str:
-    """A fresh temporary file name next to `path` (same directory, so `os.replace` is atomic)."""
-    d = os.path.dirname(os.path.abspath(path))
-    os.makedirs(d, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=d)
-    os.close(fd)
-    os.chmod(tmp, 0o644)    # mkstemp makes 0600; the result should be readable like any written file
-    return tmp
-
-
-def _atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    path = os.fspath(path)
-    tmp = _tmp_path(path)
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _as_vec3(name: str, a, n: int) -> np.ndarray:
     a = np.asarray(a, dtype=np.float64)
     if a.shape != (n, 3):
@@ -90,15 +69,8 @@ def write_steps_parquet(path, t_s, tcp, axis, nozzle, volume_m3) -> None:
             cols[f"{prefix}_{c}"] = np.ascontiguousarray(a[:, k])
     cols["volume_m3"] = volume_m3
     table = pa.table({k: pa.array(cols[k], type=pa.float64()) for k in STEP_COLUMNS})
-    path = os.fspath(path)
-    tmp = _tmp_path(path)
-    try:
+    with atomic_path(path, makedirs=True) as tmp:
         pq.write_table(table, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def read_steps_parquet(path) -> dict[str, np.ndarray]:
@@ -111,15 +83,19 @@ def read_steps_parquet(path) -> dict[str, np.ndarray]:
 
 
 # ---------------------------------------------------------------------------------------------- PLY
+def _check_mesh(vertices: np.ndarray, faces: np.ndarray) -> None:
+    if vertices.ndim != 2 or vertices.shape[1] != 3:
+        raise ValueError(f"vertices must have shape (nv, 3), got {vertices.shape}")
+    if faces.ndim != 2 or faces.shape[1] != 3:
+        raise ValueError(f"faces must have shape (nf, 3), got {faces.shape}")
+
+
 def _trimesh(vertices, faces, **kw):
     import trimesh
 
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
-    if vertices.ndim != 2 or vertices.shape[1] != 3:
-        raise ValueError(f"vertices must have shape (nv, 3), got {vertices.shape}")
-    if faces.ndim != 2 or faces.shape[1] != 3:
-        raise ValueError(f"faces must have shape (nf, 3), got {faces.shape}")
+    _check_mesh(vertices, faces)
     # process=False / validate=False: keep vertex and face order exactly (heightmaps are indexed like faces).
     return trimesh.Trimesh(vertices=vertices, faces=faces, process=False, validate=False, **kw)
 
@@ -133,17 +109,14 @@ def write_mesh_ply(path, vertices, faces) -> None:
     """
     vertices = np.ascontiguousarray(vertices, dtype="<f8")
     faces = np.asarray(faces)
-    if vertices.ndim != 2 or vertices.shape[1] != 3:
-        raise ValueError(f"vertices must have shape (nv, 3), got {vertices.shape}")
-    if faces.ndim != 2 or faces.shape[1] != 3:
-        raise ValueError(f"faces must have shape (nf, 3), got {faces.shape}")
+    _check_mesh(vertices, faces)
     header = ("ply\nformat binary_little_endian 1.0\n"
               f"element vertex {len(vertices)}\nproperty double x\nproperty double y\nproperty double z\n"
               f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n").encode("ascii")
     rec = np.empty(len(faces), dtype=[("n", "u1"), ("v", "<i4", (3,))])
     rec["n"] = 3
     rec["v"] = faces
-    _atomic_write_bytes(path, header + vertices.tobytes() + rec.tobytes())
+    write_bytes(path, header + vertices.tobytes() + rec.tobytes(), makedirs=True)
 
 
 def thickness_colors(values, vmax=None, cmap: str = DEFAULT_CMAP) -> np.ndarray:
@@ -185,7 +158,7 @@ def write_shotcrete_ply(path, vertices_after, faces, heightmap_vertex_m, *, vmax
     colors = thickness_colors(h, vmax=vmax_m, cmap=cmap)
     mesh = _trimesh(vertices_after, faces, vertex_colors=colors)
     mesh.vertex_attributes[THICKNESS_PROPERTY] = np.nan_to_num(h).astype(np.float32)
-    _atomic_write_bytes(path, mesh.export(file_type="ply", encoding="binary"))
+    write_bytes(path, mesh.export(file_type="ply", encoding="binary"), makedirs=True)
 
 
 def read_ply_vertex_property(path, name: str) -> np.ndarray:
@@ -234,4 +207,10 @@ def write_json(path, obj) -> None:
     """Write `obj` as JSON (indent=2, trailing newline), atomically; numpy values converted by
     `to_jsonable`."""
     text = json.dumps(to_jsonable(obj), indent=2, allow_nan=False) + "\n"
-    _atomic_write_bytes(path, text.encode("utf-8"))
+    write_bytes(path, text.encode("utf-8"), makedirs=True)
+
+
+def write_npy(path, a) -> None:
+    """Write an array as a `.npy` file (atomic), dtype and shape kept (read it with numpy.load)."""
+    with atomic_path(path, makedirs=True) as tmp, open(tmp, "wb") as fh:
+        np.save(fh, np.asarray(a))

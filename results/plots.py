@@ -17,7 +17,7 @@ import numpy as np
 import pyarrow as pa
 
 from results import analysis
-from results.render import _new_figure, _save_png, render_heightmap_png, render_profile_png
+from results.render import new_figure, render_heightmap_png, render_profile_png, save_png
 
 KINDS = ("ranked", "params3d", "heightmap", "profile", "tradeoff")
 SIZES = {"ranked": (1600, 1000), "params3d": (1200, 1000), "heightmap": (1600, 900), "profile": (1200, 500),
@@ -60,7 +60,7 @@ def plot_ranked(path, table: pa.Table, *, metric: str = "nstd", part: str = "3/3
             c = analysis.metric_column(m, part)
             if c not in columns:
                 columns.append(c)
-    fig, size = _new_figure(size_px)
+    fig, size = new_figure(size_px)
     n = len(columns)
     W, H = size
     left, right, bottom = 150.0 / W, 1.0 - 20.0 / W, 48.0 / H
@@ -83,7 +83,7 @@ def plot_ranked(path, table: pa.Table, *, metric: str = "nstd", part: str = "3/3
             ax.set_xlabel(f"rank by {analysis.metric_column(metric, part)} (1 = lowest)")
     fig.suptitle(title or f"{ranked.num_rows} best of {table.num_rows} sets, ordered by "
                  f"{analysis.metric_column(metric, part)}", x=left, ha="left", fontsize="medium")
-    _save_png(fig, path, size)
+    save_png(fig, path, size)
     return {"n_ranked": ranked.num_rows, "columns": list(columns), "run_ids": ranked["run_id"].to_pylist()}
 
 
@@ -111,7 +111,7 @@ def plot_params3d(path, table: pa.Table, *, metric: str = "nstd", goal_value: fl
         raise analysis.DatasetError(f"params3d: no row has a finite {col}")
     xyz = [analysis.values(table, a)[ok] for a in axes]
     d = d[ok]
-    fig, size = _new_figure(size_px)
+    fig, size = new_figure(size_px)
     ax = fig.add_axes((0.02, 0.04, 0.80, 0.88), projection="3d")
     norm = Normalize(vmin=float(d.min()), vmax=float(d.max()) if d.max() > d.min() else float(d.min()) + 1e-9)
     sc = ax.scatter(*xyz, c=d, cmap=colormaps["viridis"], norm=norm, s=28, depthshade=False)
@@ -121,7 +121,7 @@ def plot_params3d(path, table: pa.Table, *, metric: str = "nstd", goal_value: fl
     fig.colorbar(sc, cax=cax).set_label(f"|{col} − {goal_value:g}|")
     fig.suptitle(title or f"{int(ok.sum())} sets: distance of {col} to {goal_value:g}", x=0.03, ha="left",
                  fontsize="medium")
-    _save_png(fig, path, size)
+    save_png(fig, path, size)
     return {"axes": axes, "n_points": int(ok.sum()), "distance_range": (float(d.min()), float(d.max()))}
 
 
@@ -175,7 +175,7 @@ def plot_tradeoff(path, table: pa.Table, goal: analysis.Goal = analysis.Goal(), 
         if ys[i] < best_y:
             front.append(i)
             best_y = ys[i]
-    fig, size = _new_figure(size_px)
+    fig, size = new_figure(size_px)
     W, H = size
     ax = fig.add_axes((80.0 / W, 56.0 / H, 1.0 - 110.0 / W, 1.0 - 100.0 / H))
     ax.scatter(xs[fin & ~meets], ys[fin & ~meets], s=10, color="0.75", label="other sets")
@@ -201,7 +201,7 @@ def plot_tradeoff(path, table: pa.Table, goal: analysis.Goal = analysis.Goal(), 
     ax.legend(loc="best", fontsize="small")
     ax.set_title(title or f"{ycol} against {TRADEOFF_X[x].split(' [')[0]}: {int(meets.sum())} of "
                  f"{int(fin.sum())} sets meet the constraints", loc="left", fontsize="medium")
-    _save_png(fig, path, size)
+    save_png(fig, path, size)
     return {"n": int(fin.sum()), "n_meeting": int(meets.sum()), "front_run_ids": [ids[i] for i in front],
             "chosen_run_id": chosen}
 

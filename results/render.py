@@ -13,8 +13,6 @@ wall (the direction the reference paths climb).
 """
 from __future__ import annotations
 
-import os
-
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.cm import ScalarMappable
@@ -23,6 +21,8 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib import colormaps
+
+from shotsim.atomic import atomic_path
 
 ZERO_COLOR = (0.83, 0.83, 0.83, 1.0)   # light grey: faces without concrete
 DEFAULT_CMAP = "viridis"
@@ -36,7 +36,8 @@ _BOUND_STYLES = {
 }
 
 
-def _new_figure(size_px):
+def new_figure(size_px):
+    """A headless Agg `Figure` of exactly size_px = (w, h) pixels and that size (ints): (fig, (w, h))."""
     w, h = (int(size_px[0]), int(size_px[1]))
     if w <= 0 or h <= 0:
         raise ValueError(f"size_px must be positive, got {size_px}")
@@ -45,20 +46,11 @@ def _new_figure(size_px):
     return fig, (w, h)
 
 
-def _save_png(fig, path, size):
-    """Render at exactly `size` = (w, h) pixels and write atomically."""
-    path = os.fspath(path)
-    d = os.path.dirname(os.path.abspath(path))
-    os.makedirs(d, exist_ok=True)
+def save_png(fig, path, size):
+    """Render a `new_figure` at exactly `size` = (w, h) pixels and write it as PNG (atomic, folder created)."""
     # figsize = size / dpi with dpi = 100 renders to exactly `size` pixels (no bbox_inches="tight").
-    tmp = os.path.join(d, "." + os.path.basename(path) + f".{os.getpid()}.tmp")
-    try:
+    with atomic_path(path, makedirs=True) as tmp:
         fig.savefig(tmp, format="png", dpi=_DPI)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def unrolled_face_coords(scene, *, floor_tol_m: float = 0.05, theta_origin: float | None = None):
@@ -121,7 +113,7 @@ def render_heightmap_png(path, scene, heightmap_m, *, section_bounds=None, title
     colors = cm(norm(h_cm))
     colors[h_cm <= 0.0] = ZERO_COLOR
 
-    fig, size = _new_figure(size_px)
+    fig, size = new_figure(size_px)
     W, H = size
     # margins in pixels (fonts are in points at a fixed dpi), as figure fractions
     left, bottom = 78.0 / W, 52.0 / H
@@ -162,7 +154,7 @@ def render_heightmap_png(path, scene, heightmap_m, *, section_bounds=None, title
     sm.set_array([])
     cbar = fig.colorbar(sm, cax=cax)
     cbar.set_label("thickness [cm]")
-    _save_png(fig, path, size)
+    save_png(fig, path, size)
     x0, y0, x1, y1 = ax.get_position().extents              # figure fractions, origin bottom-left
     axes_px = (int(round(x0 * size[0])), int(round((1.0 - y1) * size[1])),
                int(round(x1 * size[0])), int(round((1.0 - y0) * size[1])))
@@ -181,7 +173,7 @@ def render_profile_png(path, arc_m, thickness_m, *, size_px=(1200, 500), title=N
     t_cm = np.asarray(thickness_m, dtype=np.float64).reshape(-1) * 100.0
     if arc.shape != t_cm.shape:
         raise ValueError(f"arc_m and thickness_m differ in length: {arc.shape} vs {t_cm.shape}")
-    fig, size = _new_figure(size_px)
+    fig, size = new_figure(size_px)
     W, H = size
     left, bottom = 70.0 / W, 50.0 / H
     top = 1.0 - ((34.0 if title else 14.0) / H)
@@ -202,4 +194,47 @@ def render_profile_png(path, arc_m, thickness_m, *, size_px=(1200, 500), title=N
     ax.grid(True, alpha=0.3)
     if title:
         ax.set_title(title)
-    _save_png(fig, path, size)
+    save_png(fig, path, size)
+
+
+def render_plan_png(path: str, scene, plan: dict, *, size_px=(1600, 900), title: str | None = None) -> None:
+    """path.png of `shotsim plan`: the plan's targets (plan: the plan.json object, planner.export.plan_dict) on
+    the unrolled wall of `scene` (the unrolling above turned a quarter so the long cross-section
+    fits the picture: horizontal = arc length s = r_mean (theta - theta_min) from the foot of the +x wall,
+    vertical = y along the tunnel; the wall drawn as a sample of its vertices), coloured by section; joint
+    moves as squares, corrected orientations as red dots, unreachable positions as red x."""
+    V = np.asarray(scene.vertices)[::23]
+    V = V[V[:, 2] > scene.ground_z + 0.05]                  # the wall without the floor, as light dots
+    th, yv, rv = scene.to_chart(V)
+    th0, r_mean = float(th.min()), float(np.mean(rv))
+    fig, size = new_figure(size_px)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.scatter(r_mean * (th - th0), yv, s=1.5, c="0.75", linewidths=0, rasterized=True)
+
+    def unroll(P):
+        th, y, _ = scene.to_chart(np.asarray(P, float).reshape(-1, 3))
+        return y, r_mean * (th - th0)
+
+    P = np.array([np.asarray(t["pose"])[:3, 3] for t in plan["targets"]])
+    sec = np.array([t["section"] for t in plan["targets"]])
+    joint = np.array([t["motion"] == "joint" for t in plan["targets"]])
+    y, s = unroll(P)
+    cmap = ["tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink"]
+    for k in np.unique(sec):
+        m = sec == k
+        ax.plot(s[m], y[m], "-", lw=0.8, color=cmap[k % len(cmap)], label=f"section {k}")
+    ax.scatter(s[joint], y[joint], marker="s", s=30, facecolors="none", edgecolors="k", label="joint move (spray off)")
+    if plan.get("unreachable"):
+        uy, us = unroll(plan["unreachable"])
+        ax.scatter(us, uy, marker="x", s=25, c="red", label=f"unreachable ({len(uy)})")
+    ax.set_ylabel("y along the tunnel (m)")
+    ax.set_xlabel("arc length along the cross-section from the +x wall foot (m)")
+    corr = np.array([t.get("correction", "none") not in ("none", "unreachable") for t in plan["targets"]])
+    if corr.any():
+        ax.scatter(s[corr], y[corr], s=6, c="tab:red", label=f"corrected orientation ({int(corr.sum())})")
+    ax.set_aspect("equal", adjustable="box")
+    ax.legend(loc="upper right", fontsize=8)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    save_png(fig, path, size)

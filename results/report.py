@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 from results import analysis, plots
+from shotsim.atomic import write_text
 
 _CSS = """
 body{font-family:system-ui,sans-serif;margin:24px auto;max-width:1700px;color:#222;padding:0 16px}
@@ -100,20 +101,55 @@ def build_report(dirs, out_html: str, goal: analysis.Goal = analysis.Goal(), *, 
     profile of each best set, which are read from DIR/heightmaps or re-simulated. top: rows in the metric
     tables. extra_sections: [(title, html)] appended at the end.
     Returns {"path", "n_rows", "n_images", "best": {path type: summary dict or reason str}, "wall_s"}."""
-    from results.export import _atomic_write_bytes
-
     t0 = time.perf_counter()
     dirs = [dirs] if isinstance(dirs, (str, os.PathLike)) else [os.fspath(d) for d in dirs]
-    table = analysis.load(dirs, where)
+    table = analysis.load(dirs, where)                       # the data
     best = analysis.best_per_path(table, goal)
-    parts: list[str] = []
-    n_img = 0
-    h = parts.append
-    h(f"<h1>{esc(title or 'Shotcrete sweep results')}</h1>")
-    h(f'<p>Goal: <b>{esc(goal.describe())}</b>. Datasets: {esc(", ".join(dirs))}. '
-      f'Filters: {esc(", ".join(map(str, where)) or "none")}. Generated {esc(time.strftime("%Y-%m-%d %H:%M:%S"))}.</p>')
+    maps = best_heightmaps(best, scene)                      # stored or re-simulated heightmaps
+    title = title or "Shotcrete sweep results"
+    parts = [f"<h1>{esc(title)}</h1>",
+             f'<p>Goal: <b>{esc(goal.describe())}</b>. Datasets: {esc(", ".join(dirs))}. Filters: '
+             f'{esc(", ".join(map(str, where)) or "none")}. Generated {esc(time.strftime("%Y-%m-%d %H:%M:%S"))}.</p>',
+             definitions_html(dirs), counts_html(table, goal), best_html(best)]
+    pictures, n_img = plots_html(table, goal, best, maps, top)
+    parts += [pictures, "<h2>Metric tables</h2>"]
+    for p in _paths(table):
+        sub = analysis.filter_rows(table, [("path", "==", p)])
+        parts.append(f"<h3>{esc(p)}: the {top} best sets meeting the constraints</h3>{ranked_table(sub, goal, top)}")
+    parts += [f"<h2>{esc(t)}</h2>{body}" for t, body in extra_sections]
+    page = ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+            f"<title>{esc(title)}</title><style>{_CSS}</style></head>"
+            f"<body>\n{chr(10).join(parts)}\n</body></html>\n")
+    write_text(out_html, page, makedirs=True)
+    return {"path": out_html, "n_rows": table.num_rows, "n_images": n_img,
+            "best": {p: analysis.summary(r, goal) if isinstance(r, dict) else r for p, r in best.items()},
+            "wall_s": time.perf_counter() - t0}
 
-    h("<h2>Sweep definition</h2>")
+
+def _paths(table) -> list[str]:
+    return sorted(set(table["path"].to_pylist()))
+
+
+def best_heightmaps(best: dict, scene=None) -> dict:
+    """{path type: (scene, heightmap (nf,) float64 m, "dataset" | "simulated"), or the reason (str) there is
+    none} for every best row of `best` (analysis.best_per_path; path types without a row are left out).
+    scene: the datasets' scene (default: each dataset's own, analysis.scene_for, built once per dataset)."""
+    out, scenes = {}, {}
+    for p, row in best.items():
+        if not isinstance(row, dict):
+            continue
+        try:
+            sc = scene if scene is not None else scenes.get(row[analysis.DATASET_COLUMN])
+            out[p] = analysis.heightmap_of(row, sc)
+            scenes[row[analysis.DATASET_COLUMN]] = out[p][0]
+        except (ValueError, OSError) as e:            # DatasetError, MeshError, SceneError, ...
+            out[p] = str(e)
+    return out
+
+
+def definitions_html(dirs) -> str:
+    """The "Sweep definition" section: each dataset's sweep.json record (preset, grid, mesh, model)."""
+    out = ["<h2>Sweep definition</h2>"]
     for d in dirs:
         rec = analysis.sweep_record(d)
         ident = rec.get("identity", {})
@@ -123,26 +159,37 @@ def build_report(dirs, out_html: str, goal: analysis.Goal = analysis.Goal(), *, 
         info = {k: v for k, v in info.items() if v is not None}
         text = json.dumps(info, indent=2, sort_keys=True)
         text = re.sub(r"\[\s+([^\[\]{}]*?)\s+\]", lambda m: "[" + re.sub(r"\s+", " ", m.group(1)) + "]", text)
-        h(f"<h3>{esc(d)}</h3><pre>{esc(text)}</pre>")
+        out.append(f"<h3>{esc(d)}</h3><pre>{esc(text)}</pre>")
+    return "\n".join(out)
 
-    h("<h2>Counts</h2>")
-    paths = sorted(set(table["path"].to_pylist()))
+
+def counts_html(table, goal: analysis.Goal) -> str:
+    """The "Counts" section: sets, sets with a finite goal metric and sets meeting the goal, per path type."""
     meets = goal.meets(table)
     metric_col = analysis.metric_column(goal.metric, goal.part)
     finite = np.isfinite(analysis.values(table, metric_col))
     pa_path = np.asarray(table["path"].to_pylist(), dtype=object)
     rows = [[p, int((pa_path == p).sum()), int(((pa_path == p) & finite).sum()), int(((pa_path == p) & meets).sum())]
-            for p in paths]
+            for p in _paths(table)]
     rows.append(["all", table.num_rows, int(finite.sum()), int(meets.sum())])
-    h(_table(["path type", "sets", f"with finite {metric_col}", "meeting the constraints"], rows))
+    return "<h2>Counts</h2>\n" + _table(["path type", "sets", f"with finite {metric_col}", "meeting the constraints"],
+                                        rows)
 
-    h("<h2>Best set per path type</h2>")
-    for p, r in best.items():
-        if isinstance(r, str):
-            h(f'<p class="note">{esc(p)}: {esc(r)}</p>')
-    h(best_table(best))
-    h(f'<p class="note">advance rate = section width / projection time × 60 (m/min along the tunnel).</p>')
 
+def best_html(best: dict) -> str:
+    """The "Best set per path type" section: why a path type has none, then best_table."""
+    out = ["<h2>Best set per path type</h2>"]
+    out += [f'<p class="note">{esc(p)}: {esc(r)}</p>' for p, r in best.items() if isinstance(r, str)]
+    out += [best_table(best),
+            '<p class="note">advance rate = section width / projection time × 60 (m/min along the tunnel).</p>']
+    return "\n".join(out)
+
+
+def plots_html(table, goal: analysis.Goal, best: dict, maps: dict, top: int) -> tuple[str, int]:
+    """The "Plots" section (PNG embedded) and the number of pictures: the trade-offs, then per path type its
+    ranked sets, parameters, and the best set's heightmap and profile (maps: best_heightmaps)."""
+    out, n_img = ["<h2>Plots</h2>"], 0
+    metric_col = analysis.metric_column(goal.metric, goal.part)
     with tempfile.TemporaryDirectory(prefix="shotsim-report-") as tmp:
         def picture(kind, alt, **kw):
             nonlocal n_img
@@ -150,52 +197,31 @@ def build_report(dirs, out_html: str, goal: analysis.Goal = analysis.Goal(), *, 
             try:
                 plots.plot(kind, png, **kw)
             except ValueError as e:                          # DatasetError: nothing to draw; said on the page
-                h(f'<p class="note">{esc(alt)}: not drawn ({esc(e)})</p>')
+                out.append(f'<p class="note">{esc(alt)}: not drawn ({esc(e)})</p>')
                 return
-            h(img_tag(png, alt))
+            out.append(img_tag(png, alt))
             n_img += 1
 
-        h("<h2>Plots</h2>")
-        h("<h3>Trade-off: uniformity against time</h3>")
+        out.append("<h3>Trade-off: uniformity against time</h3>")
         picture("tradeoff", "nstd against projection time", table=table, goal=goal, x="projection_time_s")
         picture("tradeoff", "nstd against advance rate", table=table, goal=goal, x=analysis.ADVANCE_COLUMN)
-        scenes = {}
-        for p in paths:
+        for p in _paths(table):
             sub = analysis.filter_rows(table, [("path", "==", p)])
-            h(f"<h3>{esc(p)}</h3>")
+            out.append(f"<h3>{esc(p)}</h3>")
             ranked_src = analysis.candidates(sub, goal)
             ranked_src = ranked_src if ranked_src.num_rows else sub
             picture("ranked", f"{p}: sets ranked by {metric_col}", table=ranked_src, goal=goal, top=top)
             picture("params3d", f"{p}: parameters coloured by distance to the goal", table=ranked_src, goal=goal)
+            if isinstance(maps.get(p), str):
+                out.append(f'<p class="note">{esc(p)}: no heightmap ({esc(maps[p])})</p>')
+            if not isinstance(maps.get(p), tuple):
+                continue
+            sc, hm, src = maps[p]
             row = best[p]
-            if not isinstance(row, dict):
-                continue
-            try:
-                sc = scene if scene is not None else scenes.get(row[analysis.DATASET_COLUMN])
-                sc, hm, src = analysis.heightmap_of(row, sc)
-                scenes[row[analysis.DATASET_COLUMN]] = sc
-            except (ValueError, OSError) as e:            # DatasetError, MeshError, SceneError, ...
-                h(f'<p class="note">{esc(p)}: no heightmap ({esc(e)})</p>')
-                continue
-            h(f'<p class="note">heightmap of the best set: {"from the dataset" if src == "dataset" else "re-simulated"}'
-              f' (run_id {esc(row["run_id"])})</p>')
+            out.append(f'<p class="note">heightmap of the best set: '
+                       f'{"from the dataset" if src == "dataset" else "re-simulated"} (run_id {esc(row["run_id"])})</p>')
             picture("heightmap", f"{p}: best set, unrolled wall", table=sub, goal=goal, scene=sc, row=row,
                     heightmap_m=hm)
             picture("profile", f"{p}: best set, thickness along the section middle", table=sub, goal=goal,
                     scene=sc, row=row, heightmap_m=hm)
-
-    h("<h2>Metric tables</h2>")
-    for p in paths:
-        sub = analysis.filter_rows(table, [("path", "==", p)])
-        h(f"<h3>{esc(p)}: the {top} best sets meeting the constraints</h3>")
-        h(ranked_table(sub, goal, top))
-    for t, body in extra_sections:
-        h(f"<h2>{esc(t)}</h2>{body}")
-
-    page = ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-            f"<title>{esc(title or 'Shotcrete sweep results')}</title><style>{_CSS}</style></head>"
-            f"<body>\n{chr(10).join(parts)}\n</body></html>\n")
-    _atomic_write_bytes(out_html, page.encode("utf-8"))
-    return {"path": out_html, "n_rows": table.num_rows, "n_images": n_img,
-            "best": {p: analysis.summary(r, goal) if isinstance(r, dict) else r for p, r in best.items()},
-            "wall_s": time.perf_counter() - t0}
+    return "\n".join(out), n_img

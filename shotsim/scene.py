@@ -21,6 +21,8 @@ import os
 
 import numpy as np
 
+from shotsim.atomic import atomic_path
+
 THETA_SEAM = -np.pi / 2
 SCENE_FORMAT = 1
 
@@ -119,21 +121,14 @@ def mesh_hash(vertices: np.ndarray, faces: np.ndarray) -> str:
 
 
 def save_scene(scene: Scene, path: str | os.PathLike) -> None:
-    """Write a scene as one `.npz`, atomically: a temporary name unique to this process, then rename (so
-    concurrent writers of the same cache file never see a partial file). Creates the parent folder."""
-    path = os.fspath(path)
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = f"{path}.tmp-{os.getpid()}.npz"
+    """Write a scene as one `.npz`, atomically (shotsim.atomic: concurrent writers of the same cache file never
+    see a partial file). Creates the parent folder."""
     arrays = {k: np.asarray(getattr(scene, k)) for k in _ARRAY_FIELDS}
     arrays.update({k: np.float64(getattr(scene, k)) for k in _SCALAR_FIELDS})
     arrays["name"] = np.array(scene.name)
     arrays["format"] = np.int64(SCENE_FORMAT)
-    try:
+    with atomic_path(path, suffix=".npz", makedirs=True) as tmp:      # np.savez adds .npz to other names
         np.savez_compressed(tmp, **arrays)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 class SceneError(ValueError):

@@ -208,3 +208,46 @@ def test_render_profile_size(tmp_path):
     render_profile_png(p2, arc, np.zeros_like(arc))
     assert _read_png(p2).shape[:2] == (500, 1200)
     assert sorted(os.listdir(tmp_path)) == ["profile.png", "profile_default.png"]
+
+
+# ---------------------------------------------------------------------------------------------- atomic writes
+def test_atomic_path_replaces_only_on_success(tmp_path):
+    from shotsim.atomic import TMP_MARK, atomic_path, is_temp, write_text
+
+    p = tmp_path / "f.txt"
+    write_text(p, "old\n")
+    with atomic_path(p) as tmp:
+        assert os.path.dirname(tmp) == str(tmp_path) and is_temp(tmp) and tmp.endswith(".partial")
+        assert p.read_text() == "old\n"                      # the target is untouched while writing
+        with open(tmp, "w") as fh:
+            fh.write("new\n")
+    assert p.read_text() == "new\n" and os.listdir(tmp_path) == ["f.txt"]
+    with pytest.raises(RuntimeError, match="half way"):
+        with atomic_path(p) as tmp:
+            with open(tmp, "w") as fh:
+                fh.write("half")
+            raise RuntimeError("half way")
+    assert p.read_text() == "new\n" and os.listdir(tmp_path) == ["f.txt"]      # old file kept, no temporary
+    names = set()
+    for _ in range(3):                                         # every call gets its own temporary name
+        with atomic_path(p, suffix=".npz") as tmp:
+            names.add(os.path.basename(tmp))
+    assert len(names) == 3 and all(n.startswith(TMP_MARK) and n.endswith("f.txt.npz") for n in names)
+
+
+def test_atomic_writers_create_folders_and_leave_no_temporary(tmp_path):
+    from results.export import write_npy
+    from shotsim.atomic import write_bytes
+    from shotsim.scene import load_scene, save_scene
+
+    write_bytes(tmp_path / "a" / "b.bin", b"\x00\x01", makedirs=True, fsync=True)
+    assert (tmp_path / "a" / "b.bin").read_bytes() == b"\x00\x01"
+    with pytest.raises(FileNotFoundError):                      # no folder made unless asked
+        write_bytes(tmp_path / "nope" / "c.bin", b"")
+    h = np.arange(7, dtype=np.float32) / 3
+    write_npy(tmp_path / "h" / "heightmap.npy", h)
+    assert np.array_equal(np.load(tmp_path / "h" / "heightmap.npy"), h)
+    scene, _ = _wall_scene()
+    save_scene(scene, tmp_path / "s" / "scene.npz")             # np.savez needs the .npz temporary suffix
+    assert np.array_equal(load_scene(tmp_path / "s" / "scene.npz").faces, scene.faces)
+    assert os.listdir(tmp_path / "s") == ["scene.npz"] and os.listdir(tmp_path / "h") == ["heightmap.npy"]
