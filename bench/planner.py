@@ -33,13 +33,16 @@ STAGES = ("path", "ik", "correction", "collisions", "search", "export")
 
 
 def run_once(scene, traj, robot, cell, args, out_dir):
-    from planner.plan import plan_dict, plan_sections, write_plan
+    from planner.export import plan_dict, write_plan
+    from planner.plan import plan_sections
+    from results.render import render_plan_png
 
     tm = {}
     t0 = time.perf_counter()
     secs = plan_sections(scene, traj, robot, cell, method=args.search, breaks=args.breaks, timings=tm)
     plan = plan_dict(robot, cell, secs, traj, timings=tm)
-    write_plan(out_dir, plan, secs, robot, scene=scene, title=traj.path)
+    write_plan(out_dir, plan, secs, robot, title=traj.path,
+               picture=lambda png: render_plan_png(png, scene, plan, title=traj.path))
     tm["export"] = plan["timings_s"]["export"]
     tm["wall"] = time.perf_counter() - t0
     return tm, secs

@@ -122,23 +122,3 @@ def _expand(robot, q8: np.ndarray, ok8: np.ndarray, tol: float):
     valid = ok8[:, :, None] & np.all(q <= hi + tol, axis=-1)
     branch = np.broadcast_to(np.arange(8)[None, :, None], (n, 8, m))
     return q.reshape(n, 8 * m, 6), valid.reshape(n, 8 * m), branch.reshape(n, 8 * m).copy()
-
-
-def _bench() -> None:
-    """IK cost per pose: python -m planner.ik."""
-    import time
-
-    from planner.robot import ROBOTS, load_robot
-    for name in ROBOTS:
-        robot = load_robot(name)
-        T = robot.base_T_flange(np.random.default_rng(0).uniform(robot.q_lower, robot.q_upper, (10_000, 6)))
-        ik_all(robot, T[:10])
-        t = time.perf_counter()
-        res = ik_all(robot, T)
-        dt = time.perf_counter() - t
-        print(f"{name}: {dt / len(T) * 1e6:.1f} us/pose (10,000 poses, K = {res.q.shape[1]}, "
-              f"{res.valid.sum(1).mean():.1f} valid solutions per pose)")
-
-
-if __name__ == "__main__":
-    _bench()

@@ -277,7 +277,7 @@ def _f(v):
 def summary(row: dict, goal: Goal | None = None) -> dict:
     """A row as a metrics.json-shaped dict: `params` (every Trajectory field, the format `shotsim simulate
     --params` reads), `sections` {"1/3", "2/3", "3/3"} x {mean_cm, std_cm, nstd, max_cm, coverage},
-    projection_time_s, section_width_m, section_bounds_m, advance_m_per_min, steps, run_id, dataset,
+    projection_time_s, section_width_m, section_y_lo_m, section_y_hi_m, section_bounds_m (per part), advance_m_per_min, steps, run_id, dataset,
     mesh_sha256, and `goal` (its description) when given. Non-finite numbers become None."""
     from shotsim.metrics import part_bounds
 
@@ -289,6 +289,8 @@ def summary(row: dict, goal: Goal | None = None) -> dict:
         "sections": {part: {m: _f(row.get(m + sfx)) for m in METRIC_NAMES} for part, sfx in PART_SUFFIX.items()},
         "projection_time_s": _f(row.get("projection_time_s")),
         "section_width_m": _f(row.get("section_width_m")),
+        "section_y_lo_m": lo,
+        "section_y_hi_m": hi,
         "section_bounds_m": bounds,
         ADVANCE_COLUMN: _f(row.get(ADVANCE_COLUMN)),
         "steps": None if row.get("steps") is None else int(row["steps"]),
@@ -314,14 +316,14 @@ def write_params(path: str, row: dict, goal: Goal | None = None) -> dict:
 # ------------------------------------------------------------------------------------------ heightmaps
 def scene_for(dataset_dir: str):
     """The scene a dataset was computed on, from DIR/sweep.json's `mesh` record (the default tunnel, or
-    the mesh file with its units, through the CLI's scene cache), checked against the dataset's mesh hash.
+    the mesh file with its units, through planner.scene_cache), checked against the dataset's mesh hash.
     Raises DatasetError when sweep.json records no mesh (a dataset written by the engine directly: pass
     the scene yourself) or the mesh has changed."""
     rec = sweep_record(dataset_dir)
     mesh = rec.get("mesh") or {}
     if not mesh:
         raise DatasetError(f"{dataset_dir}: sweep.json records no mesh; cannot rebuild the scene")
-    from shotsim_cli.simulate_cmd import load_scene_for
+    from planner.scene_cache import load_scene_for
 
     path = None if mesh.get("scene_cache") == "default" else mesh.get("path")
     scene, _ = load_scene_for(path, mesh.get("units", "m"))

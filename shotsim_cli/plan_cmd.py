@@ -1,8 +1,9 @@
 """`shotsim plan`: from chosen trajectory parameters to a reachable, collision-checked joint path on the mesh,
-written as plan.json, joints.csv, Shotcrete.mod (ABB RAPID), report.txt and path.png (planner.plan).
+written as plan.json, joints.csv, Shotcrete.mod (ABB RAPID), report.txt (planner.plan, planner.export) and
+path.png (results.render.render_plan_png).
 
     shotsim plan [--mesh FILE [--units mm]] (--params FILE.json | --from SWEEP_DIR [--target-mean-cm M
-                 --tol-cm T --min-coverage C --metric NAME]) [--robot irb6700|irb1200]
+                 --tol-cm T --min-coverage C --metric NAME --goal X --part P]) [--robot irb6700|irb1200]
                  [--search dfs-norm|dfs-maxdiff|optimal] [--cost travel|time] [--breaks PENALTY]
                  [--cell FILE.json] [--car-y Y] [--sections N --increment DY] [--min-wrist-z Z]
                  [--no-collisions] --out DIR
@@ -18,30 +19,16 @@ from __future__ import annotations
 import os
 import time
 
-
-def _positive_int(s: str) -> int:
-    v = int(s)
-    if v < 1:
-        raise ValueError(s)
-    return v
-
-
-_positive_int.__name__ = "integer >= 1"
+from shotsim_cli.args import add_goal_arguments, add_mesh_arguments, check_out_dir, goal_from_args, positive_int
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--mesh", metavar="FILE", help="tunnel mesh (PLY/STL/OBJ/OFF); default: the built-in tunnel "
-                   "(or, with --from, the sweep's mesh)")
-    p.add_argument("--units", choices=("m", "cm", "mm"), default="m", help="length unit of --mesh (default %(default)s)")
+    add_mesh_arguments(p, default="the built-in tunnel (or, with --from, the sweep's mesh)")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--params", metavar="FILE.json", help="trajectory parameters (as `shotsim simulate --params`)")
     src.add_argument("--from", dest="from_dir", metavar="SWEEP_DIR",
                      help="take the best parameter set of a sweep dataset for the goal below")
-    g = p.add_argument_group("goal for --from (defaults: the report's mean 5 ± 0.5 cm, coverage ≥ 0.9, least nstd)")
-    g.add_argument("--target-mean-cm", type=float, default=5.0, metavar="M", help="required mean thickness, cm")
-    g.add_argument("--tol-cm", type=float, default=0.5, metavar="T", help="mean tolerance ±T cm")
-    g.add_argument("--min-coverage", type=float, default=0.9, metavar="C", help="least coverage ratio")
-    g.add_argument("--metric", default="nstd", metavar="NAME", help="metric to minimise (default %(default)s)")
+    add_goal_arguments(p, title="goal for --from")
     p.add_argument("--robot", choices=("irb6700", "irb1200"), default="irb6700", help="robot (default %(default)s)")
     p.add_argument("--cell", metavar="FILE.json", help="cell config (planner.cell; default: the robot's default cell)")
     p.add_argument("--car-y", type=float, default=None, metavar="Y",
@@ -55,7 +42,7 @@ def add_arguments(p) -> None:
     p.add_argument("--breaks", type=float, default=None, metavar="PENALTY",
                    help="allow reconfiguration breaks (joint move, spray off) where no linear move exists, each "
                         "costing PENALTY (cost units); optimal search only; default: linear moves only")
-    p.add_argument("--sections", type=_positive_int, default=1, metavar="N", help="number of sections (default 1)")
+    p.add_argument("--sections", type=positive_int, default=1, metavar="N", help="number of sections (default 1)")
     p.add_argument("--increment", type=float, default=0.0, metavar="DY",
                    help="section spacing along -y, m; the car moves by the same (needed for N > 1)")
     p.add_argument("--min-wrist-z", type=float, default=None, metavar="Z",
@@ -66,27 +53,18 @@ def add_arguments(p) -> None:
 
 def _trajectory(args):
     """(Trajectory, description of where it came from, scene source mesh path or None)."""
-    from shotsim import Trajectory
-
     if args.params:
-        from shotsim_cli.simulate_cmd import load_params_file
+        from shotsim_cli.params import trajectory_from_args
 
-        values = Trajectory().to_dict()
-        values.update(load_params_file(args.params))
-        return Trajectory.from_dict(values).validate(), f"params {args.params}", None
-    from results.analysis import Goal, load, select, trajectory_of
+        return trajectory_from_args(args), f"params {args.params}", None       # defaults < --params
+    from results.analysis import load, select, trajectory_of
 
-    if not (args.tol_cm >= 0):
-        raise ValueError(f"--tol-cm must be >= 0, got {args.tol_cm}")
-    goal = Goal(target_mean_cm=args.target_mean_cm, tol_cm=args.tol_cm, min_coverage=args.min_coverage,
-                metric=args.metric)
+    goal = goal_from_args(args)
     row = select(load(args.from_dir), goal)
     return trajectory_of(row), f"{args.from_dir} run {row.get('run_id')} ({goal.describe()})", args.from_dir
 
 
 def run(args) -> int:
-    from shotsim_cli.simulate_cmd import check_out_dir, describe, load_scene_for
-
     if args.sections > 1 and not args.increment > 0:
         raise ValueError(f"--increment must be > 0 m for {args.sections} sections")
     if args.breaks is not None and not args.breaks >= 0:
@@ -99,8 +77,11 @@ def run(args) -> int:
     import dataclasses
 
     from planner.cell import load_cell
-    from planner.plan import PLAN_FILES, plan_dict, plan_sections, write_plan
+    from planner.export import PLAN_FILES, plan_dict, write_plan
+    from planner.plan import plan_sections
     from planner.robot import load_robot
+    from planner.scene_cache import load_scene_for
+    from results.render import render_plan_png
 
     cell = load_cell(args.cell, robot=args.robot)
     if args.car_y is not None:
@@ -115,7 +96,7 @@ def run(args) -> int:
         info = {"source": f"sweep {sweep_dir}", "sha256": scene.mesh_sha256}
     else:
         scene, info = load_scene_for(args.mesh, args.units, say=print)
-    print(f"plan     {describe(traj)} ({source})")
+    print(f"plan     {traj.describe()} ({source})")
     print(f"robot    {robot.name}, car at y {cell.car_y:.3f} m, {args.sections} section(s), search {args.search}")
     timings: dict = {}
     t0 = time.perf_counter()
@@ -124,8 +105,9 @@ def run(args) -> int:
                              collisions=not args.no_collisions, min_wrist_z=args.min_wrist_z, timings=timings)
     t1 = time.perf_counter()
     plan = plan_dict(robot, cell, sections, traj, mesh_info=info, timings=timings)
-    title = describe(traj)
-    write_plan(args.out, plan, sections, robot, scene=scene, title=title)
+    title = traj.describe()
+    write_plan(args.out, plan, sections, robot, title=title,
+               picture=lambda png: render_plan_png(png, scene, plan, title=title))
     timings = plan["timings_s"]
     s = plan["search"]
     n_unreach = len(plan["unreachable"])

@@ -5,25 +5,18 @@ results.report; docs/results.md).
     shotsim results plot DIR... --kind ranked|params3d|heightmap|profile|tradeoff --out FILE.png [goal flags]
     shotsim results report DIR... --out report.html [goal flags]
 
-Goal flags (defaults = the report's example): --target-mean-cm 5 --tol-cm 0.5 --min-coverage 0.9
---metric nstd [--goal VALUE] [--part 3/3] [--path TYPE]. No row meeting them: one `shotsim: error:` line
+Goal flags (shotsim_cli.args.add_goal_arguments, the same in `plan --from` and `sweep grad|offset`; defaults =
+the report's example): --target-mean-cm 5 --tol-cm 0.5 --min-coverage 0.9 --metric nstd [--goal VALUE]
+[--part 3/3]; rows: [--path TYPE] [--where EXPR]. No row meeting them: one `shotsim: error:` line
 with the counts, exit 2.
 """
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
 
-
-def _float_or_none(s: str):
-    if s.strip().lower() in ("none", "off", "-"):
-        return None
-    v = float(s)
-    if math.isnan(v):
-        raise ValueError(s)
-    return v
+from shotsim_cli.args import add_goal_arguments, add_subcommands, cell, goal_from_args, section_table
 
 
 def _size(s: str):
@@ -36,37 +29,16 @@ def _size(s: str):
     return (w, h)
 
 
-_float_or_none.__name__ = "number or none"
 _size.__name__ = "WxH size"
 
 
 def add_common(p) -> None:
     p.add_argument("dirs", nargs="+", metavar="DIR", help="sweep dataset directories (shotsim sweep grid --out)")
-    g = p.add_argument_group("goal (defaults: the report's mean 5 ± 0.5 cm, coverage ≥ 0.9, least nstd)")
-    g.add_argument("--target-mean-cm", type=_float_or_none, default=5.0, metavar="M",
-                   help="required mean thickness, cm ('none': no mean constraint; default %(default)s)")
-    g.add_argument("--tol-cm", type=float, default=0.5, metavar="T", help="mean tolerance ±T cm (default %(default)s)")
-    g.add_argument("--min-coverage", type=_float_or_none, default=0.9, metavar="C",
-                   help="least coverage ratio ('none': no constraint; default %(default)s)")
-    g.add_argument("--metric", default="nstd", metavar="NAME",
-                   help="metric to minimise (any numeric column; mean_cm, std_cm, nstd, max_cm, coverage are "
-                        "read for --part; default %(default)s)")
-    g.add_argument("--goal", type=float, default=None, metavar="X",
-                   help="choose the metric closest to X instead of the smallest")
-    g.add_argument("--part", choices=("1/3", "2/3", "3/3"), default="3/3",
-                   help="section part the metrics are read for: centred 1/3, 2/3 or the whole (default %(default)s)")
+    add_goal_arguments(p)
+    g = p.add_argument_group("rows")
     g.add_argument("--path", default=None, metavar="TYPE", help="only rows of this path type")
     g.add_argument("--where", action="append", default=[], metavar="EXPR",
                    help="row filter COLUMN OP VALUE (OP: = != < <= > >=), e.g. 'speed>=0.3'; repeatable")
-
-
-def goal_of(args):
-    from results.analysis import Goal
-
-    if not args.tol_cm >= 0:
-        raise ValueError(f"--tol-cm must be >= 0, got {args.tol_cm}")
-    return Goal(target_mean_cm=args.target_mean_cm, tol_cm=args.tol_cm, min_coverage=args.min_coverage,
-                metric=args.metric, target=args.goal, part=args.part)
 
 
 def where_of(args):
@@ -76,7 +48,7 @@ def where_of(args):
 def _load(args):
     from results import analysis
 
-    goal = goal_of(args)
+    goal = goal_from_args(args)
     table = analysis.load(args.dirs, where_of(args))
     if table.num_rows == 0:
         raise analysis.DatasetError(f"no row of {', '.join(args.dirs)} passes the filters")
@@ -86,22 +58,14 @@ def _load(args):
 
 def format_best(s: dict) -> str:
     """The chosen row (results.analysis.summary) as a short human table."""
-    from shotsim_cli.simulate_cmd import _f
-
     p = s["params"]
     lines = [f"best     {s['goal']}",
              f"set      {s['run_id']} from {s['dataset']}",
              "params   " + ", ".join(f"{k}={v:g}" if isinstance(v, (int, float)) else f"{k}={v}" for k, v in p.items()),
-             f"{'section':<8}{'mean_cm':>9}{'std_cm':>9}{'nstd':>8}{'max_cm':>9}{'coverage':>10}"]
-    for part in ("1/3", "2/3", "3/3"):
-        m = s["sections"][part]
-        g = {k: (math.nan if v is None else v) for k, v in m.items()}
-        lines.append(f"{part:<8}{_f(g['mean_cm'], 9, 2)}{_f(g['std_cm'], 9, 2)}{_f(g['nstd'], 8, 3)}"
-                     f"{_f(g['max_cm'], 9, 2)}{_f(g['coverage'], 10, 3)}")
-    nan = (lambda v: math.nan if v is None else v)
-    lines.append(f"projection time {_f(nan(s['projection_time_s']), 0, 1)} s, section width "
-                 f"{_f(nan(s['section_width_m']), 0, 2)} m, advance rate {_f(nan(s['advance_m_per_min']), 0, 3)} m/min "
-                 f"along the tunnel, {s['steps']} steps")
+             *section_table(s["sections"]),
+             f"projection time {cell(s['projection_time_s'], 0, 1)} s, section width "
+             f"{cell(s['section_width_m'], 0, 2)} m, advance rate {cell(s['advance_m_per_min'], 0, 3)} m/min "
+             f"along the tunnel, {s['steps']} steps"]
     return "\n".join(lines)
 
 
@@ -195,9 +159,7 @@ SUBCOMMANDS = {
 
 
 def add_arguments(p) -> None:
-    sub = p.add_subparsers(dest="results_command", metavar="SUBCOMMAND", parser_class=type(p), required=True)
-    for name, (add, _, help_text) in SUBCOMMANDS.items():
-        add(sub.add_parser(name, help=help_text, description=help_text, allow_abbrev=False))
+    add_subcommands(p, "results_command", SUBCOMMANDS)
 
 
 def run(args) -> int:

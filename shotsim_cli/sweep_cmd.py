@@ -27,22 +27,13 @@ import os
 import sys
 import time
 
-from shotsim_cli.simulate_cmd import check_out_dir, load_scene_for
+from shotsim_cli.args import (add_goal_arguments, add_mesh_arguments, add_subcommands, check_out_dir, goal_from_args,
+                              positive_int)
 
 BACKENDS = ("local", "ray")
 DEFAULT_BATCH = 128            # = sweeps.engine.BATCH_SIZE (not imported here: the parser must not load jax)
 BAR_MININTERVAL_TTY_S = 0.5
 BAR_MININTERVAL_LOG_S = 30.0   # stderr redirected to a file: one bar line per 30 s at most
-
-
-def _positive_int(s: str) -> int:
-    try:
-        v = int(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {s!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {s!r}")
-    return v
 
 
 # ------------------------------------------------------------------------------------------ sweep grid
@@ -52,17 +43,14 @@ def add_grid_arguments(p) -> None:
                      "table2 (zigzag-circles, 1024 sets), the report's Tables 1 and 2")
     src.add_argument("--grid", metavar="FILE.toml", help="a grid file: path, [fixed] and [vary] "
                      "(lists or {min, max, step}, inclusive); see docs/sweeps.md")
-    p.add_argument("--mesh", metavar="FILE", help="tunnel mesh (PLY/STL/OBJ/OFF); default: the built-in "
-                   "8 m czech-single-160 tunnel")
-    p.add_argument("--units", choices=("m", "cm", "mm"), default="m",
-                   help="length unit of the mesh file (default: %(default)s)")
+    add_mesh_arguments(p)
     p.add_argument("--out", required=True, metavar="DIR", help="dataset directory: created, or resumed if it "
                    "holds the same sweep")
     p.add_argument("--backend", choices=BACKENDS, default="local",
                    help="local: all local devices (default); ray: chunks of sets on Ray workers")
     p.add_argument("--address", metavar="ADDR", help="an existing Ray cluster (HEAD:6379, 'auto', ray://...; "
                    "--backend ray only; default: a local Ray instance for the sweep)")
-    p.add_argument("--batch", type=_positive_int, default=None, metavar="N",
+    p.add_argument("--batch", type=positive_int, default=None, metavar="N",
                    help=f"sets per batch, a memory cap: one heightmap per set (default: {DEFAULT_BATCH})")
     p.add_argument("--keep-heightmaps", action="store_true",
                    help="also write every heightmap to DIR/heightmaps/ (keyed by run_id)")
@@ -153,6 +141,7 @@ def run_grid_cmd(args) -> int:
     progress = Progress(args.out, quiet=args.quiet)
     progress.note(_describe_grid(defn, args.preset or os.path.basename(args.grid)))
 
+    from planner.scene_cache import load_scene_for
     from shotsim import Simulator
     from sweeps.engine import run_grid
 
@@ -183,13 +172,9 @@ def run_grid_cmd(args) -> int:
 def add_grad_arguments(p) -> None:
     p.add_argument("--path", default="straight-circles", metavar="TYPE",
                    help="path family (default: %(default)s); points_per_circle and the type stay fixed")
-    p.add_argument("--target-mean-cm", type=float, required=True, metavar="M", help="required mean thickness, cm")
-    p.add_argument("--tol-cm", type=float, default=0.5, metavar="T",
-                   help="allowed |mean - target|, cm (default: %(default)s); the objective's mean penalty "
-                   "starts at T/2")
-    p.add_argument("--min-coverage", type=float, default=0.9, metavar="C", help="required coverage (default: %(default)s)")
-    p.add_argument("--starts", type=_positive_int, default=8, metavar="N", help="starts optimised at once (default: 8)")
-    p.add_argument("--steps", type=_positive_int, default=12, metavar="K", help="optimiser iterations (default: 12)")
+    add_goal_arguments(p, title="goal of the objective (its mean penalty starts at T/2)", choose=False)
+    p.add_argument("--starts", type=positive_int, default=8, metavar="N", help="starts optimised at once (default: 8)")
+    p.add_argument("--steps", type=positive_int, default=12, metavar="K", help="optimiser iterations (default: 12)")
     p.add_argument("--optimizer", choices=("adam", "lbfgs"), default="adam")
     p.add_argument("--lr", type=float, default=0.2, help="adam learning rate in the box's logit space (default: 0.2)")
     p.add_argument("--from", dest="from_dir", metavar="GRID_DIR",
@@ -199,10 +184,9 @@ def add_grad_arguments(p) -> None:
     p.add_argument("--fixed", action="append", metavar="NAME=VALUE",
                    help="a trajectory parameter held fixed (repeat; e.g. dt=0.2); with --from, the best row's")
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default: 0)")
-    p.add_argument("--phase-samples", type=_positive_int, default=1, metavar="K",
+    p.add_argument("--phase-samples", type=positive_int, default=1, metavar="K",
                    help="pump phases per set: the objective is their mean; DIR/grad gets nstd_phase_mean/_max")
-    p.add_argument("--mesh", metavar="FILE", help="tunnel mesh (default: the built-in tunnel)")
-    p.add_argument("--units", choices=("m", "cm", "mm"), default="m")
+    add_mesh_arguments(p)
     p.add_argument("--out", required=True, metavar="DIR", help="dataset directory: created, or resumed")
     p.add_argument("--backend", choices=BACKENDS, default="local",
                    help="where the final exact evaluations run (the optimisation runs here)")
@@ -213,10 +197,11 @@ def add_grad_arguments(p) -> None:
 def run_grad_cmd(args) -> int:
     from shotsim.params import ParamError
 
-    if not args.target_mean_cm > 0:
-        raise ParamError(f"--target-mean-cm must be > 0, got {args.target_mean_cm:g}")
-    if not args.tol_cm >= 0:
-        raise ParamError(f"--tol-cm must be >= 0, got {args.tol_cm:g}")
+    goal = goal_from_args(args)
+    if goal.target_mean_cm is None or not goal.target_mean_cm > 0:
+        raise ParamError(f"--target-mean-cm must be > 0, got {goal.target_mean_cm}")
+    if goal.min_coverage is None:
+        raise ParamError("--min-coverage must be a number for the objective, got none")
     if args.address is not None and args.backend != "ray":
         raise ValueError("--address needs --backend ray")
     check_out_dir(args.out)
@@ -226,14 +211,15 @@ def run_grad_cmd(args) -> int:
     if args.from_dir is not None and not os.path.isdir(args.from_dir):
         raise grad.GradError(f"--from {args.from_dir}: no such directory")
     say = (lambda s: None) if args.quiet else (lambda s: print(s, flush=True))
+    from planner.scene_cache import load_scene_for
     from shotsim import Simulator
     from shotsim.objective import ObjectiveSpec
 
-    spec = ObjectiveSpec(target_mean_m=args.target_mean_cm / 100, mean_slack_m=args.tol_cm / 200,
-                         min_coverage=args.min_coverage).check()
+    spec = ObjectiveSpec(target_mean_m=goal.target_mean_cm / 100, mean_slack_m=goal.tol_cm / 200,
+                         min_coverage=goal.min_coverage).check()
     fixed = grad.parse_fixed(args.fixed)
     if args.from_dir is not None:
-        starts, from_fixed = grad.starts_from_grid(args.from_dir, args.path, args.starts, spec, args.tol_cm / 100, box)
+        starts, from_fixed = grad.starts_from_grid(args.from_dir, args.path, args.starts, spec, goal.tol_cm / 100, box)
         fixed = {**from_fixed, **fixed}
         say(f"grad     {len(starts)} start(s) from the best rows of {args.from_dir}")
     else:
@@ -243,7 +229,7 @@ def run_grad_cmd(args) -> int:
 
     Trajectory(path=args.path, **fixed).validate()                # ParamError: a bad fixed value
     cfg = grad.GradConfig(path=args.path, box=box, spec=spec, steps=args.steps, optimizer=args.optimizer,
-                          learning_rate=args.lr, n_phases=args.phase_samples, tol_m=args.tol_cm / 100,
+                          learning_rate=args.lr, n_phases=args.phase_samples, tol_m=goal.tol_cm / 100,
                           fixed=tuple(sorted(fixed.items())))
     say("grad     box " + ", ".join(f"{n} [{lo:g}, {hi:g}]" for n, lo, hi in box))
     scene, mesh_info = load_scene_for(args.mesh, args.units, say=say)
@@ -267,20 +253,16 @@ def run_grad_cmd(args) -> int:
 
 # ------------------------------------------------------------------------------------------ sweep offset
 def add_offset_arguments(p) -> None:
-    from shotsim_cli.simulate_cmd import add_trajectory_arguments
+    from shotsim_cli.params import add_trajectory_arguments
 
     p.add_argument("--from", dest="from_src", metavar="DIR_or_params",
-                   help="the trajectory: a sweep dataset DIR (its best row meeting --target-mean-cm/--tol-cm/"
-                   "--min-coverage, or its lowest nstd), a simulate output DIR (metrics.json) or a params JSON; "
-                   "trajectory flags override it")
+                   help="the trajectory: a sweep dataset DIR (its best row for the goal below), a simulate output "
+                   "DIR (metrics.json) or a params JSON; trajectory flags override it")
     p.add_argument("--min", dest="inc_min", type=float, required=True, metavar="M", help="smallest increment, m")
     p.add_argument("--max", dest="inc_max", type=float, required=True, metavar="M", help="largest increment, m")
     p.add_argument("--step", dest="inc_step", type=float, required=True, metavar="S", help="grid step, m")
-    p.add_argument("--target-mean-cm", type=float, default=None, metavar="M")
-    p.add_argument("--tol-cm", type=float, default=0.5, metavar="T")
-    p.add_argument("--min-coverage", type=float, default=0.0, metavar="C")
-    p.add_argument("--mesh", metavar="FILE", help="tunnel mesh (default: the built-in tunnel)")
-    p.add_argument("--units", choices=("m", "cm", "mm"), default="m")
+    add_goal_arguments(p, title="goal for --from a sweep dataset")
+    add_mesh_arguments(p)
     p.add_argument("--out", metavar="DIR", help="also write DIR/offset.json")
     p.add_argument("-q", "--quiet", action="store_true", help="print only the result line")
     add_trajectory_arguments(p)
@@ -288,35 +270,21 @@ def add_offset_arguments(p) -> None:
 
 def _offset_trajectory(args):
     """Trajectory of `sweep offset`: --from (dataset DIR, simulate DIR, or params JSON) < flags."""
-    import argparse as _ap
-
-    from shotsim_cli.simulate_cmd import trajectory_from_args
+    from shotsim_cli.params import trajectory_from_args
 
     src = args.from_src
-    ns = _ap.Namespace(**vars(args))
+    ns = argparse.Namespace(**vars(args))
     ns.params = None
     if src is None:
         return trajectory_from_args(ns)
     if os.path.isdir(src) and os.path.isdir(os.path.join(src, "metrics")):
-        from sweeps import grad
+        from results.analysis import load, select, trajectory_of
 
-        rows = [r for r in grad.read_metrics(src) if math.isfinite(r.get("nstd", math.nan))]
-        if not rows:
-            raise ValueError(f"--from {src}: no sweep rows there")
-        if args.target_mean_cm is not None:
-            rows = [r for r in rows if abs(r["mean_cm"] - args.target_mean_cm) <= args.tol_cm
-                    and r["coverage"] >= args.min_coverage]
-            if not rows:
-                raise ValueError(f"--from {src}: no row meets mean {args.target_mean_cm:g} +- {args.tol_cm:g} cm, "
-                                 f"coverage >= {args.min_coverage:g}")
-        best = min(rows, key=lambda r: r["nstd"])
+        best = trajectory_of(select(load(src), goal_from_args(args))).to_dict()
+        best.update({f: getattr(args, f) for f in best if getattr(args, f, None) is not None})
         from shotsim import Trajectory
 
-        values = {f: best[f] for f in Trajectory().to_dict()}
-        for f in values:
-            if getattr(args, f, None) is not None:
-                values[f] = getattr(args, f)
-        return Trajectory.from_dict(values).validate()
+        return Trajectory.from_dict(best).validate()
     if os.path.isdir(src):
         src = os.path.join(src, "metrics.json")
         if not os.path.isfile(src):
@@ -335,27 +303,27 @@ def run_offset_cmd(args) -> int:
         check_out_dir(args.out)
     traj = _offset_trajectory(args)
     say = (lambda s: None) if args.quiet else (lambda s: print(s, flush=True))
+    from planner.scene_cache import load_scene_for
     from shotsim import Simulator
-    from shotsim_cli.simulate_cmd import describe
     from sweeps.offset import offset_search
 
     n = int(math.floor((args.inc_max - args.inc_min) / args.inc_step + 1e-9)) + 1
     incs = [round(args.inc_min + i * args.inc_step, 10) for i in range(n)]
     scene, _ = load_scene_for(args.mesh, args.units, say=say)
     sim = Simulator(scene)
-    say(f"offset   {describe(traj)}; {n} increments {incs[0]:g}..{incs[-1]:g} m")
+    say(f"offset   {traj.describe()}; {n} increments {incs[0]:g}..{incs[-1]:g} m")
     r = offset_search(sim, traj, incs)
     if not args.quiet:
         print(f"{'increment_m':>12}{'nstd':>9}{'mean_cm':>9}{'coverage':>10}")
         for d, nstd, mean, cov in r["grid"]:
             print(f"{d:12.3f}{nstd:9.4f}{mean:9.3f}{cov:10.3f}")
     if args.out:
-        import json as _json
+        import json
 
-        os.makedirs(args.out, exist_ok=True)
+        from shotsim.atomic import write_text
+
         doc = {"params": traj.to_dict(), **r}
-        with open(os.path.join(args.out, "offset.json"), "w") as fh:
-            _json.dump(doc, fh, indent=2)
+        write_text(os.path.join(args.out, "offset.json"), json.dumps(doc, indent=2), makedirs=True)
     b = r["best"]
     print(f"offset done: increment {b['increment']:.4f} m ({b['source']}), combined nstd {b['nstd']:.4f} "
           f"(one section {r['single']['nstd']:.4f}), mean {b['mean_cm']:.2f} cm, coverage {b['coverage']:.3f}")
@@ -375,9 +343,7 @@ SUBCOMMANDS = {
 
 
 def add_arguments(p) -> None:
-    sub = p.add_subparsers(dest="sweep_command", metavar="SUBCOMMAND", parser_class=type(p), required=True)
-    for name, (add, _, help_text) in SUBCOMMANDS.items():
-        add(sub.add_parser(name, help=help_text, description=help_text, allow_abbrev=False))
+    add_subcommands(p, "sweep_command", SUBCOMMANDS)
 
 
 def run(args) -> int:

@@ -123,7 +123,8 @@ def done_run_ids(out_dir: str) -> set[str]:
 
 def write_batch(out_dir: str, trajs, ids, metrics: dict, steps, *, provenance: dict, heightmaps=None) -> str:
     """Write one batch: heightmaps shard (if given, (B, nf) float32 mesh order) then the metrics shard.
-    metrics: dict name -> (B,) arrays (shotsim names: y_lo, y_hi, ...). Returns the shard name."""
+    metrics: dict name -> (B,) arrays under the column names (shotsim.metrics: the same names from the kernel to
+    the Parquet column). Returns the shard name."""
     name = shard_name(ids)
     if heightmaps is not None:
         hm = np.asarray(heightmaps, np.float32)
@@ -133,10 +134,8 @@ def write_batch(out_dir: str, trajs, ids, metrics: dict, steps, *, provenance: d
     cols = {"run_id": list(ids)}
     for f in _param_fields():
         cols[f.name] = [getattr(t, f.name) for t in trajs]
-    for c in METRIC_COLUMNS + ("section_width_m", "projection_time_s"):
+    for c in METRIC_COLUMNS + EXTRA_COLUMNS:
         cols[c] = np.asarray(metrics[c], np.float64)
-    cols["section_y_lo_m"] = np.asarray(metrics["y_lo"], np.float64)
-    cols["section_y_hi_m"] = np.asarray(metrics["y_hi"], np.float64)
     cols["steps"] = np.asarray(steps, np.int64)
     n = len(ids)
     for c in PROVENANCE_COLUMNS:

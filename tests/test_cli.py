@@ -21,8 +21,8 @@ from cli_util import assert_one_error_line, cache, call, coarse_mesh, work  # no
 
 STEP_COLUMNS = ["t_s", "tcp_x", "tcp_y", "tcp_z", "axis_x", "axis_y", "axis_z", "nozzle_x", "nozzle_y",
                 "nozzle_z", "volume_m3"]
-METRICS_KEYS = {"params", "steps", "projection_time_s", "section_width_m", "section_bounds_m", "sections",
-                "profile", "mesh", "shotsim_version"}
+METRICS_KEYS = {"params", "steps", "projection_time_s", "section_width_m", "section_y_lo_m", "section_y_hi_m",
+                "section_bounds_m", "sections", "profile", "mesh", "shotsim_version"}
 PARTS = ("1/3", "2/3", "3/3")
 FIVE = {"mean_cm", "std_cm", "nstd", "max_cm", "coverage"}
 FAST = ["--path", "straight", "--speed", "0.5"]
@@ -95,6 +95,7 @@ def test_simulate_writes_every_file(first, coarse):
         lo, hi = m["section_bounds_m"][p]
         assert lo < hi
     assert m["section_bounds_m"]["1/3"][0] > m["section_bounds_m"]["2/3"][0] > m["section_bounds_m"]["3/3"][0]
+    assert m["section_bounds_m"]["3/3"] == [m["section_y_lo_m"], m["section_y_hi_m"]]   # one quantity, one name
     assert math.isclose(m["section_bounds_m"]["3/3"][1] - m["section_bounds_m"]["3/3"][0], m["section_width_m"],
                         rel_tol=1e-6)
     assert 0 < m["sections"]["3/3"]["coverage"] <= 1 and m["sections"]["3/3"]["mean_cm"] > 0
@@ -184,7 +185,7 @@ def test_units_mm_converts(first, work):
 
 def test_params_file_and_precedence(work):
     from shotsim_cli.main import build_parser
-    from shotsim_cli.simulate_cmd import trajectory_from_args
+    from shotsim_cli.params import trajectory_from_args
 
     def traj(*argv):
         argv = ["simulate", "--out", str(work / "x"), *map(str, argv)]

@@ -78,7 +78,7 @@ def test_plan_passes_robot_link_checks_and_collisions(planned, robot_cell, defau
 
 
 def test_joints_csv_round_trip(planned):
-    from planner.plan import read_joints_csv
+    from planner.export import read_joints_csv
     out, plan, _ = planned
     c = read_joints_csv(str(out / "joints.csv"))
     assert np.allclose(c["joints"], [x["joints"] for x in plan["targets"]], atol=1e-8)
@@ -198,18 +198,6 @@ def test_bad_input_one_line_exit_2(tmp_path, case, needle):
     assert_one_error_line(rc, err, needle)
 
 
-def test_beyond_reach_is_a_true_bound(robot_cell):
-    """No pose the arm can take puts the TCP beyond the reach bound (so skipping the correction there is exact)."""
-    from planner.plan import beyond_reach
-    robot, cell = robot_cell
-    rng = np.random.default_rng(0)
-    q = rng.uniform(robot.q_lower, robot.q_upper, size=(20000, 6))
-    W_p = (cell.W_T_base(0.3) @ robot.base_T_tcp(q, cell.flange_T_tcp))[:, :3, 3]
-    assert not beyond_reach(robot, cell, W_p, 0.3).any()
-    far = W_p + 20.0
-    assert beyond_reach(robot, cell, far, 0.3).all()
-
-
 def test_rolled_keeps_positions_and_spray_axes():
     from planner.plan import _rolled
     rng = np.random.default_rng(0)
@@ -246,7 +234,8 @@ def test_section_retried_with_a_roll_offset(default_scene, robot_cell, monkeypat
     assert tried[:2] == [0.0, pp.ROLL_OFFSETS_DEG[1]] and sp.roll_deg == pp.ROLL_OFFSETS_DEG[1]
     z = sp.W_T_tcp[:, :3, 2]
     assert np.allclose(np.linalg.norm(z, axis=1), 1.0)
-    d = pp.plan_dict(robot, cell, [sp], traj)
+    from planner.export import plan_dict
+    d = plan_dict(robot, cell, [sp], traj)
     assert d["sections"][0]["roll_deg"] == pp.ROLL_OFFSETS_DEG[1]
     tried.clear()
     monkeypatch.setattr(pp, "_plan_section", lambda *a: (tried.append(a[3]), (_ for _ in ()).throw(

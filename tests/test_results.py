@@ -125,6 +125,46 @@ def test_load_rank_filter(crafted, tmp_path, table):
     assert analysis.select(both)["run_id"] == "c1" and analysis.select(both)["dataset"] == other
 
 
+def test_dataset_reader_parts_columns_filters_and_temporaries(crafted, tmp_path):
+    """results.dataset.read: complete shards only (a write in progress or a killed one is skipped), columns
+    missing from a shard are null, filters, several directories, and the empty part."""
+    from results import dataset
+    from sweeps.dataset import done_run_ids, read_metrics
+
+    d = tmp_path / "ds"
+    shutil.copytree(crafted, d)
+    extra = pa.Table.from_pylist([crafted_row("t1")], schema=metrics_schema())
+    for name in (".tmp-1-0-part-c.parquet.partial", ".tmp-1-1-part-d.parquet"):    # shotsim.atomic temporaries
+        pq.write_table(extra, d / "metrics" / name)
+    ids = ["a1", "a2", "a3", "a4", "b5", "b6", "b7"]
+    assert dataset.read(d)["run_id"].to_pylist() == ids
+    assert done_run_ids(str(d)) == set(ids) and read_metrics(str(d)).num_rows == 7
+    t = dataset.read(d, columns=["objective", "run_id"])
+    assert t.column_names == ["objective", "run_id"] and t["objective"].to_pylist() == [None] * 4 + [0.0, 1.0, 2.0]
+    assert dataset.read(d, filters=[("run_id", "==", "b6")])["h_dist"].to_pylist() == [0.1]
+    assert dataset.read([d, str(d)]).num_rows == 7                             # the same directory once
+    assert dataset.read([d, crafted]).num_rows == 14
+    with pytest.raises(DatasetError, match="no column nope"):
+        dataset.read(d, columns=["run_id", "nope"])
+    empty = dataset.read(d, "grad", columns=["run_id"])
+    assert empty.num_rows == 0 and empty.column_names == ["run_id"]
+    assert done_run_ids(str(tmp_path / "not-yet")) == set()
+    with pytest.raises(DatasetError, match="no such dataset directory"):
+        dataset.read(tmp_path / "missing")
+    with pytest.raises(DatasetError, match="unknown dataset part"):
+        dataset.read(d, "heightmap")
+    (d / "metrics" / "part-z.parquet").write_bytes(b"not parquet")
+    with pytest.raises(DatasetError, match="part-z.parquet: unreadable Parquet shard"):
+        dataset.read(d)
+    # heightmaps: one fixed-size list per run_id
+    (d / "heightmaps").mkdir()
+    hm = np.arange(6, dtype=np.float32).reshape(2, 3)
+    col = pa.FixedSizeListArray.from_arrays(pa.array(hm.reshape(-1)), 3)
+    pq.write_table(pa.table({"run_id": ["a1", "a2"], "heightmap_m": col}), d / "heightmaps" / "part-a.parquet")
+    np.testing.assert_array_equal(analysis.stored_heightmap(str(d), "a2"), [3.0, 4.0, 5.0])
+    assert analysis.stored_heightmap(str(d), "b7") is None and analysis.stored_heightmap(str(crafted), "a1") is None
+
+
 @pytest.mark.parametrize("cond, needle", [("speed >> 1", "bad condition"), ("nope>1", "unknown column 'nope'"),
                                           ("path>1", "cannot compare a text column"),
                                           ("speed=fast", "cannot compare a number column")])
@@ -154,14 +194,14 @@ def test_advance_rate():
 
 def test_summary_and_params_file_round_trip(table, tmp_path):
     from shotsim_cli.main import build_parser
-    from shotsim_cli.simulate_cmd import load_params_file, trajectory_from_args
+    from shotsim_cli.params import load_params_file, trajectory_from_args
 
     row = analysis.select(table)
     p = tmp_path / "best.json"
     s = analysis.write_params(str(p), row, Goal())
     assert s["sections"]["1/3"] == {"mean_cm": 5.0, "std_cm": 1.5, "nstd": 0.3, "max_cm": 10.0, "coverage": 1.0}
     assert s[analysis.ADVANCE_COLUMN] == pytest.approx(1.1 / 292.0 * 60.0)
-    assert s["section_bounds_m"]["3/3"] == pytest.approx([-0.55, 0.55])
+    assert s["section_bounds_m"]["3/3"] == pytest.approx([-0.55, 0.55]) == [s["section_y_lo_m"], s["section_y_hi_m"]]
     assert s["section_bounds_m"]["1/3"] == pytest.approx([-0.55 / 3, 0.55 / 3])
     assert s["goal"] == Goal().describe() and s["run_id"] == "a1"
     assert json.loads(p.read_text()) == s

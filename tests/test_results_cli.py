@@ -10,14 +10,9 @@ import pytest
 from matplotlib.image import imread
 
 from cli_util import assert_one_error_line, call
-from test_results import write_crafted
+from test_results import crafted  # noqa: F401 (the crafted dataset fixture)
 
 REAL_GOAL = ["--target-mean-cm", 2.0, "--tol-cm", 0.6, "--min-coverage", 0.8]
-
-
-@pytest.fixture(scope="module")
-def crafted(tmp_path_factory):
-    return write_crafted(tmp_path_factory.mktemp("crafted") / "ds")
 
 
 @pytest.fixture(scope="module")
@@ -139,3 +134,26 @@ def test_cli_choices_match_the_plots_module():
     from shotsim_cli import results_cmd
 
     assert results_cmd.PLOT_KINDS == plots.KINDS and results_cmd.TRADEOFF_X == tuple(plots.TRADEOFF_X)
+
+
+def test_goal_flags_default_to_the_goal():
+    """Every command's goal flags (shotsim_cli.args) default to results.analysis.Goal() and build it back."""
+    import argparse
+    import dataclasses
+
+    from results.analysis import Goal
+    from shotsim_cli import args
+
+    assert args.GOAL_DEFAULTS == dataclasses.asdict(Goal())
+    p = argparse.ArgumentParser()
+    args.add_goal_arguments(p)
+    assert args.goal_from_args(p.parse_args([])) == Goal()
+    g = args.goal_from_args(p.parse_args(["--target-mean-cm", "none", "--tol-cm", "1", "--min-coverage", "0.5",
+                                          "--metric", "std_cm", "--goal", "2", "--part", "1/3"]))
+    assert g == Goal(target_mean_cm=None, tol_cm=1.0, min_coverage=0.5, metric="std_cm", target=2.0, part="1/3")
+    q = argparse.ArgumentParser()
+    args.add_goal_arguments(q, choose=False)                   # the constraints only (sweep grad)
+    assert args.goal_from_args(q.parse_args(["--tol-cm", "0.2"])) == Goal(tol_cm=0.2)
+    for bad, needle in ((["--tol-cm", "-1"], "--tol-cm must be >= 0"), (["--min-coverage", "2"], "in \\[0, 1\\]")):
+        with pytest.raises(ValueError, match=needle):
+            args.goal_from_args(p.parse_args(bad))

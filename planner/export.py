@@ -1,0 +1,194 @@
+"""The execution plan (the report's §3.7, SPEC §8) from planner.plan's sections, and its files: plan.json,
+joints.csv, Shotcrete.mod (ABB RAPID, planner.rapid) and report.txt; `write_plan` writes them all (and
+path.png when given a picture function, e.g. results.render.render_plan_png).
+
+Execution: per section, the first target is reached by a joint move with the spray off, every further target by
+a linear move with the spray on; a reconfiguration break (optimal search with breaks) is a joint move with the
+spray off too. Between sections the car moves along the rails (the robot is at rest, spray off). A joint move
+whose largest joint change exceeds `max_via_step_rad` gets joint-space via points (targets with `via: true`,
+motion "joint", spray off) so that no two consecutive targets differ by more than that.
+
+plan.json (read by robot_link.joint_plan): `format`, `version`, `robot`; `base_pose` (4x4 row-major, WRF -> robot
+base of the first section); `tool` (4x4, flange -> TCP); `joint_names`; `targets`: [{`pose` (4x4 TCP pose in
+the WRF), `joints` [6 rad], `motion` "joint" | "linear", `spray` bool (spray on during the move that ends at
+this target), `speed_mps` (TCP speed of that move), `zone_m`, `section`, `via`, `correction`}]; `sections`:
+[{`index`, `car_y`, `base_pose`, `y0`, `targets`, `unreachable`}]; `search`: {`method`, `cost_name`, `cost`,
+`travel_rad`, `time_s`, `seconds`, `joint_moves`, `checks`, `resolves`}; `unreachable`: [[x, y, z] m, ...];
+`params` (the Trajectory), `mesh`, `timings_s`.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import time
+
+import numpy as np
+
+from planner.rapid import rapid_module
+from shotsim.atomic import write_text
+
+PLAN_FORMAT = "shotsim-plan"
+PLAN_VERSION = 1
+APPROACH_SPEED_MPS = 0.5      # TCP speed written for joint moves (the controller limits them by joint speed)
+ZONE_M = 0.01                 # corner zone of linear moves (m)
+MAX_VIA_STEP_RAD = math.radians(30.0)
+PLAN_FILES = ("plan.json", "joints.csv", "Shotcrete.mod", "report.txt", "path.png")
+
+
+# ------------------------------------------------------------------------------------------ plan.json
+def _mat(T) -> list:
+    return [[float(x) for x in row] for row in np.asarray(T, float)]
+
+
+def execution_targets(sections, *, speed: float, approach_speed: float = APPROACH_SPEED_MPS,
+                      zone_m: float = ZONE_M, max_via_step_rad: float = MAX_VIA_STEP_RAD,
+                      robot=None, flange_T_tcp=None) -> list[dict]:
+    """The ordered target list of the plan (see module doc). sections: [SectionPlan]. Via points need robot
+    and flange_T_tcp (for their poses); without them joint moves are not split."""
+    out = []
+    prev_q = None
+    for sp in sections:
+        jm = set(int(k) for k in sp.joint_moves)
+        for k in range(len(sp.q)):
+            joint = k == 0 or k in jm
+            q = np.asarray(sp.q[k], float)
+            if joint and prev_q is not None and robot is not None:
+                n = int(np.ceil(np.max(np.abs(q - prev_q)) / max_via_step_rad))
+                for i in range(1, n):
+                    qv = prev_q + (q - prev_q) * i / n
+                    out.append({"pose": _mat(sp.W_T_base @ robot.base_T_tcp(qv, flange_T_tcp)),
+                                "joints": qv.tolist(), "motion": "joint", "spray": False,
+                                "speed_mps": approach_speed, "zone_m": zone_m, "section": sp.index, "via": True,
+                                "correction": "none"})
+            out.append({"pose": _mat(sp.W_T_tcp[k]), "joints": q.tolist(),
+                        "motion": "joint" if joint else "linear", "spray": not joint,
+                        "speed_mps": approach_speed if joint else float(speed),
+                        "zone_m": 0.0 if joint else zone_m, "section": sp.index, "via": False,
+                        "correction": str(sp.correction[k])})
+            prev_q = q
+    return out
+
+
+def plan_dict(robot, cell, sections, traj, *, mesh_info=None, timings=None, **kw) -> dict:
+    """The plan.json object (module doc). kw go to execution_targets."""
+    from dataclasses import asdict
+
+    targets = execution_targets(sections, speed=traj.speed, robot=robot, flange_T_tcp=cell.flange_T_tcp, **kw)
+    unreach = [p.tolist() for sp in sections for p in np.asarray(sp.unreachable).reshape(-1, 3)]
+    s0 = sections[0].search
+    return {
+        "format": PLAN_FORMAT, "version": PLAN_VERSION,
+        "robot": robot.name,
+        "base_pose": _mat(sections[0].W_T_base),
+        "tool": _mat(cell.flange_T_tcp),
+        "joint_names": list(robot.joint_names),
+        "targets": targets,
+        "sections": [{"index": sp.index, "y0": sp.y0, "car_y": sp.car_y, "roll_deg": sp.roll_deg,
+                      "base_pose": _mat(sp.W_T_base),
+                      "targets": int(len(sp.q)), "unreachable": int(len(sp.unreachable)),
+                      "search": _search_dict(sp.search)} for sp in sections],
+        "search": {**_search_dict(s0),
+                   "cost": float(sum(sp.search.cost for sp in sections)),
+                   "travel_rad": float(sum(sp.search.travel for sp in sections)),
+                   "time_s": float(sum(sp.search.time_s for sp in sections)),
+                   "seconds": float(sum(sp.search.seconds for sp in sections)),
+                   "joint_moves": int(sum(len(sp.joint_moves) for sp in sections))},
+        "unreachable": unreach,
+        "params": asdict(traj),
+        "cell": cell.to_dict() if hasattr(cell, "to_dict") else {},
+        "mesh": mesh_info or {},
+        "timings_s": {k: float(v) for k, v in (timings or {}).items()},
+    }
+
+
+def _search_dict(r) -> dict:
+    return {"method": r.method, "cost_name": r.cost_name, "cost": float(r.cost), "travel_rad": float(r.travel),
+            "time_s": float(r.time_s), "seconds": float(r.seconds), "joint_moves": [int(k) for k in r.joint_moves],
+            "checks": int(r.checks), "resolves": int(r.resolves)}
+
+
+# ------------------------------------------------------------------------------------------ joints.csv
+CSV_COLUMNS = ("index", "section", "motion", "spray", "speed_mps", "via", "j1", "j2", "j3", "j4", "j5", "j6",
+               "x", "y", "z", "ax", "ay", "az")
+
+
+def joints_csv(plan: dict) -> str:
+    """joints.csv text: one row per target; joints in rad, TCP position (m) and attack axis in the WRF."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(CSV_COLUMNS)
+    for i, t in enumerate(plan["targets"]):
+        P = np.asarray(t["pose"])
+        w.writerow([i, t["section"], t["motion"], int(t["spray"]), f"{t['speed_mps']:.6g}", int(t["via"])]
+                   + [f"{v:.9f}" for v in t["joints"]] + [f"{v:.6f}" for v in P[:3, 3]]
+                   + [f"{v:.6f}" for v in P[:3, 2]])
+    return buf.getvalue()
+
+
+def read_joints_csv(path: str) -> dict:
+    """joints.csv back as arrays: joints (n, 6), xyz (n, 3), section (n,), motion (n,) str, spray (n,) bool."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    return {"joints": np.array([[float(r[f"j{i}"]) for i in range(1, 7)] for r in rows]),
+            "xyz": np.array([[float(r[c]) for c in "xyz"] for r in rows]),
+            "section": np.array([int(r["section"]) for r in rows]),
+            "motion": np.array([r["motion"] for r in rows]),
+            "spray": np.array([r["spray"] == "1" for r in rows])}
+
+
+# ------------------------------------------------------------------------------------------ report.txt, files
+def report_text(plan: dict, sections, *, title: str = "") -> str:
+    """Human summary: targets, corrections, unreachable positions, search, timings."""
+    t = plan["targets"]
+    n_lin = sum(x["motion"] == "linear" for x in t)
+    lines = [f"shotsim plan: {title}".rstrip(": "), f"robot {plan['robot']}, {len(plan['sections'])} section(s), "
+             f"{len(t)} targets ({n_lin} linear moves with spray, {len(t) - n_lin} joint moves without)"]
+    for sp in sections:
+        kinds, counts = np.unique(sp.correction, return_counts=True)
+        corr = ", ".join(f"{k} {c}" for k, c in zip(kinds, counts))
+        r = sp.search
+        lines += [f"section {sp.index}: y0 {sp.y0:.3f} m, car at y {sp.car_y:.3f} m, {len(sp.q)} targets",
+                  f"  corrections: {corr}",
+                  f"  unreachable positions (dropped): {len(sp.unreachable)}"]
+        for p in np.asarray(sp.unreachable).reshape(-1, 3)[:20]:
+            lines.append(f"    x {p[0]:.3f}  y {p[1]:.3f}  z {p[2]:.3f} m")
+        if len(sp.unreachable) > 20:
+            lines.append(f"    ... {len(sp.unreachable) - 20} more (plan.json 'unreachable')")
+        lines += [f"  search {r.method}: cost {r.cost:.4g} ({r.cost_name}), joint travel {r.travel:.3f} rad, "
+                  f"time {r.time_s:.1f} s, {r.seconds * 1e3:.0f} ms, {r.checks} collision queries, "
+                  f"{r.resolves} re-solves",
+                  f"  reconfiguration breaks (joint moves, spray off): {len(sp.joint_moves)}"
+                  + (f" at targets {', '.join(map(str, sp.joint_moves[:20]))}" if sp.joint_moves else "")]
+        q = np.asarray(sp.q)
+        lines.append("  joint range used (deg): " + ", ".join(
+            f"j{j + 1} {math.degrees(q[:, j].min()):.0f}..{math.degrees(q[:, j].max()):.0f}" for j in range(6)))
+    if plan.get("timings_s"):
+        lines.append("timings (s): " + ", ".join(f"{k} {v:.3f}" for k, v in plan["timings_s"].items()))
+    return "\n".join(lines) + "\n"
+
+
+def write_plan(out_dir: str, plan: dict, sections, robot, *, title: str = "", picture=None) -> list[str]:
+    """Write every plan file into out_dir (created): joints.csv, Shotcrete.mod, report.txt, path.png when
+    `picture` is given (a function of the PNG's path that draws it, e.g. results.render.render_plan_png
+    bound to the scene and plan) and plan.json last, with the export time added to its `timings_s`.
+    Each file is written atomically. Returns the paths written."""
+    t0 = time.perf_counter()
+    os.makedirs(out_dir, exist_ok=True)
+    stale = os.path.join(out_dir, "plan.json")
+    if os.path.exists(stale):
+        os.unlink(stale)
+    paths = []
+    for name, text in (("joints.csv", joints_csv(plan)), ("Shotcrete.mod", rapid_module(plan, robot)),
+                       ("report.txt", report_text(plan, sections, title=title))):
+        paths.append(os.path.join(out_dir, name))
+        write_text(paths[-1], text)
+    if picture is not None:
+        paths.append(os.path.join(out_dir, "path.png"))
+        picture(paths[-1])
+    paths.append(os.path.join(out_dir, "plan.json"))
+    plan.setdefault("timings_s", {})["export"] = time.perf_counter() - t0
+    write_text(paths[-1], json.dumps(plan, separators=(",", ":"), allow_nan=False) + "\n")
+    return paths

@@ -1,0 +1,123 @@
+"""Flags and checks shared by the subcommands: the mesh (`--mesh/--units`), the goal of a best-row choice
+(`--target-mean-cm/--tol-cm/--min-coverage/--metric/--goal/--part`, results.analysis.Goal), the output
+directory check, and the number formats of the printed tables.
+
+Nothing heavy is imported here (building a parser must not load jax or pyarrow): GOAL_DEFAULTS repeats
+results.analysis.Goal()'s defaults, and a test keeps them equal.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+
+UNITS = ("m", "cm", "mm")
+# = dataclasses.asdict(results.analysis.Goal()): the report's example, mean 5 ± 0.5 cm, coverage >= 0.9, least nstd
+GOAL_DEFAULTS = {"target_mean_cm": 5.0, "tol_cm": 0.5, "min_coverage": 0.9, "metric": "nstd", "target": None,
+                 "part": "3/3"}
+PARTS = ("1/3", "2/3", "3/3")
+
+
+def positive_int(s: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        v = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {s!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {s!r}")
+    return v
+
+
+def float_or_none(s: str):
+    """argparse type: a number, or none/off/- for None (a constraint switched off)."""
+    if s.strip().lower() in ("none", "off", "-"):
+        return None
+    v = float(s)
+    if math.isnan(v):
+        raise ValueError(s)
+    return v
+
+
+float_or_none.__name__ = "number or none"
+
+
+def add_mesh_arguments(p, *, default: str = "the built-in 8 m czech-single-160 tunnel") -> None:
+    """--mesh FILE and --units m|cm|mm. default: what the command uses without --mesh (for the help)."""
+    p.add_argument("--mesh", metavar="FILE", help=f"tunnel mesh (PLY/STL/OBJ/OFF); default: {default}")
+    p.add_argument("--units", choices=UNITS, default="m", help="length unit of the mesh file (default: %(default)s)")
+
+
+def add_goal_arguments(p, *, title: str = "goal", choose: bool = True) -> None:
+    """The goal flags (results.analysis.Goal; defaults GOAL_DEFAULTS) as an argument group named `title`.
+    choose: also the flags that say which acceptable row is best (--metric, --goal, --part); without them
+    the goal is the report's (least whole-section nstd), as for an optimiser whose objective is fixed."""
+    d = GOAL_DEFAULTS
+    g = p.add_argument_group(f"{title} (defaults: the report's mean {d['target_mean_cm']:g} ± {d['tol_cm']:g} cm, "
+                             f"coverage ≥ {d['min_coverage']:g}, least {d['metric']})")
+    g.add_argument("--target-mean-cm", type=float_or_none, default=d["target_mean_cm"], metavar="M",
+                   help="required mean thickness, cm ('none': no mean constraint; default %(default)s)")
+    g.add_argument("--tol-cm", type=float, default=d["tol_cm"], metavar="T",
+                   help="mean tolerance: the mean must be within M ± T cm (default %(default)s)")
+    g.add_argument("--min-coverage", type=float_or_none, default=d["min_coverage"], metavar="C",
+                   help="least coverage ratio ('none': no constraint; default %(default)s)")
+    if not choose:
+        return
+    g.add_argument("--metric", default=d["metric"], metavar="NAME",
+                   help="metric to minimise (any numeric column; mean_cm, std_cm, nstd, max_cm, coverage are "
+                        "read for --part; default %(default)s)")
+    g.add_argument("--goal", type=float, default=d["target"], metavar="X",
+                   help="choose the metric closest to X instead of the smallest")
+    g.add_argument("--part", choices=PARTS, default=d["part"],
+                   help="section part the metrics are read for: centred 1/3, 2/3 or the whole (default %(default)s)")
+
+
+def goal_from_args(args):
+    """The results.analysis.Goal of the goal flags (add_goal_arguments). ValueError (one line) for a
+    negative tolerance or a coverage outside [0, 1]."""
+    from results.analysis import Goal
+
+    if not args.tol_cm >= 0:
+        raise ValueError(f"--tol-cm must be >= 0, got {args.tol_cm}")
+    if args.min_coverage is not None and not 0 <= args.min_coverage <= 1:
+        raise ValueError(f"--min-coverage must be in [0, 1], got {args.min_coverage}")
+    d = GOAL_DEFAULTS
+    return Goal(target_mean_cm=args.target_mean_cm, tol_cm=args.tol_cm, min_coverage=args.min_coverage,
+                metric=getattr(args, "metric", d["metric"]), target=getattr(args, "goal", d["target"]),
+                part=getattr(args, "part", d["part"]))
+
+
+def add_subcommands(p, dest: str, table: dict) -> None:
+    """Sub-subcommands (`shotsim sweep grid`, `shotsim results best`, ...) from table {name: (add_arguments,
+    run, one-line help)}; the chosen name lands in args.<dest>."""
+    sub = p.add_subparsers(dest=dest, metavar="SUBCOMMAND", parser_class=type(p), required=True)
+    for name, (add, _, help_text) in table.items():
+        add(sub.add_parser(name, help=help_text, description=help_text, allow_abbrev=False))
+
+
+def check_out_dir(out_dir: str) -> None:
+    """Fail early (OSError) if out_dir cannot become a writable directory; creates nothing."""
+    p = os.path.abspath(out_dir)
+    if os.path.exists(p) and not os.path.isdir(p):
+        raise FileExistsError(17, "exists and is not a directory", out_dir)
+    while not os.path.exists(p):
+        p = os.path.dirname(p)
+    if not os.path.isdir(p):
+        raise NotADirectoryError(20, "is not a directory", p)
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise PermissionError(13, "output directory not writable", p)
+
+
+def cell(v, w: int, p: int) -> str:
+    """A number right-aligned in w characters with p decimals; None or non-finite as n/a."""
+    return f"{'n/a':>{w}}" if v is None or not math.isfinite(v) else f"{v:>{w}.{p}f}"
+
+
+def section_table(sections: dict) -> list[str]:
+    """The per-part metric table lines of a metrics.json `sections` dict {1/3, 2/3, 3/3: {mean_cm, ...}}."""
+    rows = [f"{'section':<8}{'mean_cm':>9}{'std_cm':>9}{'nstd':>8}{'max_cm':>9}{'coverage':>10}"]
+    for part in PARTS:
+        m = sections[part]
+        rows.append(f"{part:<8}{cell(m['mean_cm'], 9, 2)}{cell(m['std_cm'], 9, 2)}{cell(m['nstd'], 8, 3)}"
+                    f"{cell(m['max_cm'], 9, 2)}{cell(m['coverage'], 10, 3)}")
+    return rows
