@@ -6,37 +6,55 @@ through robot_link.cartesian, joint moves interpolate joints), reports progress 
 trajectory. A batch is committed only when complete and within limits, so after a dropped connection the
 sender resumes from the last acknowledged point and no point is skipped or repeated.
 
-Threads: one for the connection(s), one for the motion; the shared state is guarded by `self.cond`.
+Jobs: the points of one plan (native: one HELLO plan_id; Simple Message: one trajectory) form a job, numbered
+1, 2, ... A job ends when the sender ends it (native: BYE once every point is executed; Simple Message:
+END_TRAJECTORY) or stops it (STOP, STOP_TRAJECTORY), never because a connection dropped: a sender that
+reconnects resumes the same job. Every executed job is recorded in `jobs` (and passed to `on_job`); the emulator
+serves `serve` jobs (None: forever) and finishes when its peer has left after the last one. The sessions are
+in robot_link.serve_native and robot_link.serve_simple (with the Simple Message state port).
+
+Threads: connections, motion and (Simple Message) the state port; the shared state is guarded by `self.cond`.
 time_scale: robot seconds per wall second (inf: as fast as the CPU goes, and then the robot also waits for
 a full look-ahead instead of braking when the buffer runs low, so the log does not depend on link timing).
-The logged t_s is always robot time.
+The logged t_s is always robot time, from 0 at the start of each job.
 """
 from __future__ import annotations
 
 import csv
 import logging
 import math
+import os
 import threading
 import time
+from typing import NamedTuple
 
 import numpy as np
 
 from robot_link import protocol as P
 from robot_link import simple_message as SM
 from robot_link.cartesian import linear_vias
-from robot_link.faults import GARBAGE, FaultPlan
+from robot_link.faults import GARBAGE, FaultPlan, InjectedDrop
+from robot_link.joint_plan import DEFAULT_MAX_JUMP_RAD, limit_violation, robot_limits
 from robot_link.link import DEFAULT_HOST, DEFAULT_PORT, Endpoint, LinkClosed, LinkTimeout
 from robot_link.motion import CORNER_S, LOOKAHEAD, TICK_S, Executor
-from robot_link.joint_plan import DEFAULT_MAX_JUMP_RAD, limit_violation, robot_limits
 
 log = logging.getLogger(__name__)
 LOG_COLUMNS = ("t_s", "seq", "j1", "j2", "j3", "j4", "j5", "j6", "tcp_x", "tcp_y", "tcp_z", "axis_x", "axis_y",
                "axis_z", "spray")
 DEFAULT_CAPACITY = 64
+STATE_PERIOD_S = 0.1          # the state port publishes every 0.1 s (abb_driver's update_rate)
+NO_STATE_PORT = -1
 
 
-class _Drop(Exception):
-    """Fault injection: drop the connection now."""
+class Job(NamedTuple):
+    """One executed job: number (1, 2, ...), plan_id (native; "00000000" for Simple Message), mode ("native",
+    "stream" or "download"), points (targets executed), ended ("end" or "stop"), rows (the executor's log)."""
+    number: int
+    plan_id: str
+    mode: str
+    points: int
+    ended: str
+    rows: list
 
 
 def _refuse_native(sock):
@@ -48,13 +66,20 @@ class Emulator:
                  port: int = DEFAULT_PORT, robot: str = "irb6700", plan=None, faults: FaultPlan | None = None,
                  time_scale: float = 1.0, capacity: int = DEFAULT_CAPACITY, max_jump_rad: float = DEFAULT_MAX_JUMP_RAD,
                  tick_s: float = TICK_S, lookahead: int = LOOKAHEAD, corner_s: float = CORNER_S,
-                 retry_s: float = 0.05, idle_timeout_s: float = P.IDLE_TIMEOUT_S, exit_when_done: bool = True,
+                 retry_s: float = 0.05, idle_timeout_s: float = P.IDLE_TIMEOUT_S, serve: int | None = 1,
+                 state_port: int | None = None, state_period_s: float = STATE_PERIOD_S, on_job=None,
                  cartesian: bool = True):
+        """plan: a robot_link.joint_plan.Plan whose robot, tool and section bases place the log in the world
+        frame (None: `robot`, flange, base frame). serve: jobs to serve before finishing (None: forever).
+        state_port (Simple Message): None = motion port + 2 as a server (ephemeral when port is 0), none as a
+        client; NO_STATE_PORT (-1): no state port. on_job(Job) is called from the motion thread."""
         if protocol not in ("native", "simple-message"):
             raise ValueError(f"protocol must be native or simple-message, got {protocol!r}")
+        if serve is not None and serve < 1:
+            raise ValueError(f"serve must be at least 1 (or None: forever), got {serve}")
         self.protocol, self.role = protocol, role
         self.lim = robot_limits(plan.robot if plan is not None else robot)
-        self.plan = plan              # robot_link.joint_plan.Plan: its tool and section bases place the log
+        self.plan = plan
         self.tool = plan.tool if plan is not None else np.eye(4)
         fk = lambda q: (self.lim.fk(q) @ self.tool)[..., :3, 3]
         self.ex = Executor(self.lim.v_max, self.lim.a_max, fk_tcp=fk, tick_s=tick_s, lookahead=lookahead,
@@ -63,25 +88,36 @@ class Emulator:
         self.time_scale = float(time_scale)
         self.capacity, self.max_jump_rad = int(capacity), float(max_jump_rad)
         self.cartesian, self.joint_fallbacks = cartesian, 0
-        self.idle_timeout_s, self.exit_when_done = float(idle_timeout_s), exit_when_done
+        self.idle_timeout_s, self.serve, self.on_job = float(idle_timeout_s), serve, on_job
         self.cond = threading.Condition()
+        self.job, self.job_open, self.mode = 0, False, "native"
+        self.jobs = []                # Job records, in the order they were executed
+        self._recorded = True
         self.plan_id = None
         self.n_total = None           # known end (HELLO n_points, or Simple Message END_TRAJECTORY)
         self.acked = -1               # last committed seq
         self.stopped = False
-        self.errors = []              # (code, text) sent to the peer
-        self.sessions = 0
-        self.refused = 0
+        self.download = []            # Simple Message download: points held until END_TRAJECTORY
+        self.job_error = None         # (code, text) of the current job's last refusal (ROBOT_STATUS in_error)
+        self.errors = []              # (code, text) of every refusal
+        self.q_now = np.zeros(6)      # the robot's joint position, rad
+        self.sessions = self.refused = 0
         self._stop = threading.Event()
         self.finished = threading.Event()
         refuse = self._refuse if protocol == "native" else self._refuse_silent
         self.endpoint = Endpoint(role, host, port, retry_s=retry_s, refuse=refuse)
         self.port = self.endpoint.port
+        self.state_endpoint, self.state_port, self.state_period_s = None, None, float(state_period_s)
+        if protocol == "simple-message" and state_port != NO_STATE_PORT and (role == "server" or state_port):
+            sp = state_port if state_port is not None else (self.port + 2 if port else 0)
+            self.state_endpoint = Endpoint(role, host, sp, retry_s=retry_s, refuse=self._refuse_silent)
+            self.state_port = self.state_endpoint.port
         self._threads = []
 
     # ------------------------------------------------------------------------------------- lifecycle
     def start(self) -> "Emulator":
-        for fn in (self._io_loop, self._motion_loop):
+        loops = [self._io_loop, self._motion_loop] + ([self._state_loop] if self.state_endpoint else [])
+        for fn in loops:
             t = threading.Thread(target=fn, daemon=True, name=f"emulator-{fn.__name__}")
             t.start()
             self._threads.append(t)
@@ -92,8 +128,11 @@ class Emulator:
         for t in self._threads:
             t.join(timeout=5.0)
         self.endpoint.close()
+        if self.state_endpoint is not None:
+            self.state_endpoint.close()
 
     def wait(self, timeout: float) -> bool:
+        """True once `serve` jobs are executed and the peer has left."""
         return self.finished.wait(timeout)
 
     def __enter__(self):
@@ -111,11 +150,29 @@ class Emulator:
 
     @property
     def done(self) -> bool:
+        """The current job's points are all executed and its end is known."""
         return self.n_total is not None and self.ex.n_targets == self.n_total and self.ex.done
 
     @property
     def last_executed(self) -> int:
         return self.ex.reached[-1] if self.ex.reached else -1
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    @property
+    def served(self) -> bool:
+        return self.serve is not None and len(self.jobs) >= self.serve
+
+    def robot_status(self) -> SM.RobotStatus:
+        """ROBOT_STATUS now: drives on, no e-stop, auto mode, motion possible; in_motion while the path speed is
+        above zero; in_error (with its code) once the current job had a point refused."""
+        with self.cond:
+            moving = self.ex.n > 0 and not self.ex.done and self.ex.v > 0.0
+            err = self.job_error
+        return SM.RobotStatus(SM.TS_TRUE, SM.TS_FALSE, err[0] if err else 0, SM.TS_TRUE if err else SM.TS_FALSE,
+                              SM.TS_TRUE if moving else SM.TS_FALSE, SM.MODE_AUTO, SM.TS_TRUE)
 
     # ------------------------------------------------------------------------------------- motion
     def _motion_loop(self):
@@ -125,24 +182,57 @@ class Emulator:
             with self.cond:
                 end_known = self.n_total is not None and self.ex.n_targets == self.n_total
                 moving = self.ex.n > 0 and not self.ex.done
-                if self.ex.ready(end_known) or (moving and not fast):
-                    self.ex.tick()
-                    t_robot = self.ex.t
+                idle = not (self.ex.ready(end_known) or (moving and not fast))
+                if not idle:
+                    self.ex.tick()                       # in real time a starved robot ticks at standstill
                     self.cond.notify_all()
-                elif not fast and self.ex.n > 0:
-                    self.ex.t += self.ex.dt              # standing still: robot time passes
-                    t_robot = self.ex.t
-                else:
+                t_robot = self.ex.t
+                if self.ex.rows:
+                    self.q_now = self.ex.rows[-1][2]
+                job = self._record_if_done()
+            if job is not None and self.on_job is not None:
+                self.on_job(job)
+            if idle:
+                with self.cond:
                     self.cond.wait(0.01)
                     wall0, t_robot0 = time.monotonic(), self.ex.t
-                    continue
+                continue
             if not fast:
                 lag = wall0 + (t_robot - t_robot0) / self.time_scale - time.monotonic()
                 if lag > 0:
                     time.sleep(lag)
 
-    # ------------------------------------------------------------------------------------- commit
-    def _commit(self, points) -> tuple:
+    def _record_if_done(self):
+        """(cond held) Record the current job once it is executed; returns the new Job or None."""
+        if self._recorded or not self.done:
+            return None
+        self._recorded = True
+        job = Job(self.job, self.plan_id or "00000000", self.mode, self.ex.n_targets,
+                  "stop" if self.stopped else "end", list(self.ex.rows))
+        self.jobs.append(job)
+        self.cond.notify_all()
+        log.info("job %d executed: %d points (%s)", job.number, job.points, job.ended)
+        return job
+
+    # ------------------------------------------------------------------------------------- jobs
+    def start_job(self, plan_id: str, n_total: int | None = None, mode: str = "native") -> None:
+        """(cond held) Begin the next job: wait until the previous job's motion has ended, then reset."""
+        while self.ex.n and not self.ex.done and not self._stop.is_set():
+            self.cond.wait(0.02)
+        self._record_if_done()
+        self.ex.reset()
+        self.job += 1
+        self.job_open, self._recorded, self.mode = True, False, mode
+        self.plan_id, self.n_total, self.acked, self.stopped = plan_id, n_total, -1, False
+        self.download, self.job_error = [], None
+        self.cond.notify_all()
+
+    def refuse(self, code: int, text: str) -> None:
+        """(cond held) Note a refused point of the current job."""
+        self.errors.append((code, text))
+        self.job_error = (code, text)
+
+    def commit(self, points, *, check_capacity: bool = True) -> tuple:
         """points: list of (seq, joints (6,), linear, speed m/s or None, zone m, spray, section, duration s or
         None). Returns (ok, code, text). Refuses the whole run on a limit violation or a full buffer."""
         q = np.array([p[1] for p in points], dtype=np.float64)
@@ -151,7 +241,7 @@ class Emulator:
             v = limit_violation(q, self.lim, previous=prev, max_jump_rad=self.max_jump_rad, first_index=points[0][0])
             if v is not None:
                 return False, 422, v[1]
-            if self.ex.n_targets - len(self.ex.reached) + len(points) > self.capacity:
+            if check_capacity and self.ex.n_targets - len(self.ex.reached) + len(points) > self.capacity:
                 return False, 429, f"buffer full ({self.capacity} points)"
             for seq, qq, linear, speed, zone, spray, section, duration in points:
                 if linear and self.cartesian and self.ex.n and self.ex.section[-1] == section:
@@ -165,13 +255,9 @@ class Emulator:
             self.cond.notify_all()
         return True, 0, ""
 
-    def _new_plan(self, plan_id, n_total):
-        self.ex.reset()
-        self.plan_id, self.n_total, self.acked, self.stopped = plan_id, n_total, -1, False
-
-    def _stop_motion(self):
+    def stop_motion(self):
         """STOP: forget the vertices after the segment being executed; the robot brakes and halts at its
-        end (the end of the look-ahead window is always a stop)."""
+        end (the end of the look-ahead window is always a stop). The job ends."""
         with self.cond:
             k = min(self.ex.k + 1, self.ex.n)
             for name in ("q", "spray", "speed", "zone", "section", "tcp", "length", "cap", "u", "seq"):
@@ -181,208 +267,67 @@ class Emulator:
                 self.ex.seq[-1] = self.ex.n_targets
                 self.ex.target_vertex.append(self.ex.n - 1)
             self.acked = self.ex.n_targets - 1
-            self.stopped = True
+            self.stopped, self.job_open, self.download = True, False, []
             self.n_total = self.ex.n_targets
+            self.cond.notify_all()
 
     # ------------------------------------------------------------------------------------- connections
     def _io_loop(self):
+        from robot_link.serve_native import native_session
+        from robot_link.serve_simple import simple_session
+
+        session = native_session if self.protocol == "native" else simple_session
+        over = lambda: self._stop.is_set() or self.served
         try:
-            while not self._stop.is_set():
+            while not over():
                 try:
-                    conn = self.endpoint.open(time.monotonic() + 1.0, self._stop.is_set)
+                    conn = self.endpoint.open(time.monotonic() + 1.0, over)
                 except LinkTimeout:
                     continue
                 except LinkClosed:
                     break
                 self.sessions += 1
                 try:
-                    finished = (self._native if self.protocol == "native" else self._simple)(conn)
-                except _Drop:
-                    finished = False
+                    session(self, conn)
+                except InjectedDrop:
                     log.info("fault: dropping the connection after %d points", self.faults.received)
                 except (LinkClosed, LinkTimeout, P.ProtocolError) as e:
-                    finished = False
                     log.info("connection ended: %s", e)
                 finally:
                     conn.close()
-                if self.protocol == "simple-message":       # no BYE: done once executed and the peer left
-                    finished = self.done
-                if finished and self.exit_when_done:
-                    break
-                if self.role == "client":
+                if self.role == "client" and not over():
                     time.sleep(self.endpoint.retry_s)
         finally:
             self.finished.set()
 
-    def _send_reply(self, conn, data: bytes):
+    def _state_loop(self):
+        from robot_link.serve_simple import state_session
+
+        over = lambda: self._stop.is_set() or self.finished.is_set()
+        while not over():
+            try:
+                conn = self.state_endpoint.open(time.monotonic() + 1.0, over)
+            except LinkTimeout:
+                continue
+            except LinkClosed:
+                break
+            try:
+                state_session(self, conn, over)
+            except (LinkClosed, LinkTimeout, P.ProtocolError) as e:
+                log.info("state connection ended: %s", e)
+            finally:
+                conn.close()
+            if self.role == "client" and not over():
+                time.sleep(self.state_endpoint.retry_s)
+
+    def send_reply(self, conn, data: bytes):
+        """Send a reply through the fault plan (delay, garbage instead of the reply)."""
         if self.faults.delay_ack_s:
             time.sleep(self.faults.delay_ack_s)
         conn.send(GARBAGE if self.faults.garbage_now() else data)
 
-    def _error(self, conn, code: int, text: str):
-        self.errors.append((code, text))
-        try:
-            conn.send(P.encode(P.Msg("ERR", (code, text))))
-        except LinkClosed:
-            pass
-
-    def _native(self, conn) -> bool:
-        reader = P.LineReader()
-        hello = None
-        deadline = time.monotonic() + self.idle_timeout_s
-        try:
-            while hello is None:
-                if time.monotonic() > deadline:
-                    raise LinkTimeout("no HELLO")
-                for line in conn.poll(reader, 0.05):
-                    hello = P.decode(line)
-                    break
-            if hello.kind != "HELLO":
-                raise P.ProtocolError("expected HELLO first")
-            if hello.fields[1] != P.VERSION:
-                raise P.ProtocolError(f"protocol version {hello.fields[1]} not supported (this is {P.VERSION})", 426)
-            plan_id, n = hello.fields[2], hello.fields[3]
-            with self.cond:
-                if plan_id != self.plan_id:
-                    if self.ex.n and not self.done and not self.stopped:
-                        raise P.ProtocolError(f"busy with plan {self.plan_id}", 409)
-                    self._new_plan(plan_id, n)
-                state = (self.acked, self.last_executed)
-            conn.send(P.encode(P.Msg("HELLO_R", (P.MAGIC, P.VERSION, plan_id, self.capacity) + state)))
-            pending, sent_prog = None, None
-            while not self._stop.is_set():
-                ex = self.last_executed
-                if ex != sent_prog:
-                    conn.send(P.encode(P.Msg("PROG", (ex,))))
-                    sent_prog = ex
-                now = time.monotonic()
-                if now - conn.last_tx > P.HEARTBEAT_S:
-                    conn.send(P.encode(P.Msg("HB", ())))
-                if now - conn.last_rx > self.idle_timeout_s:
-                    raise LinkTimeout("peer silent")
-                for line in conn.poll(reader, 0.02):
-                    m = P.decode(line)
-                    if m.kind == "BATCH":
-                        if pending is not None:
-                            raise P.ProtocolError("BATCH inside a batch")
-                        first, count = m.fields
-                        if first != self.acked + 1:
-                            raise P.ProtocolError(f"batch starts at {first}, expected {self.acked + 1}", 412)
-                        pending = (first, count, [])
-                    elif m.kind == "P":
-                        if self.faults.on_point():
-                            raise _Drop()
-                        f = m.fields
-                        if pending is None or f[0] != pending[0] + len(pending[2]):
-                            raise P.ProtocolError(f"point {f[0]} out of sequence", 412)
-                        pending[2].append((f[0], np.array(f[2:8]), f[1] == "linear", f[8] / 1000.0, f[9] / 1000.0,
-                                           bool(f[10]), f[11], None))
-                        if len(pending[2]) == pending[1]:
-                            ok, code, text = self._commit(pending[2])
-                            pending = None
-                            if not ok:
-                                raise P.ProtocolError(text, code)
-                            self._send_reply(conn, P.encode(P.Msg("ACK", (self.acked,))))
-                    elif m.kind == "STAT?":
-                        conn.send(P.encode(P.Msg("STAT", (self._state(), self.acked, self.last_executed,
-                                                          self.ex.n_targets - len(self.ex.reached)))))
-                    elif m.kind == "STOP":
-                        self._stop_motion()
-                        conn.send(P.encode(P.Msg("STAT", ("STOP", self.acked, self.last_executed, 0))))
-                    elif m.kind == "BYE":
-                        conn.send(P.encode(P.Msg("BYE", ())))
-                        return self.done or self.stopped
-                    elif m.kind != "HB":
-                        raise P.ProtocolError(f"unexpected {m.kind} from the sender")
-        except P.ProtocolError as e:
-            self._error(conn, e.code, str(e))
-            raise
-        return False
-
-    def _state(self) -> str:
-        if self.stopped:
-            return "STOP"
-        if self.done:
-            return "DONE"
-        return "RUN" if self.ex.n and not self.ex.done else "IDLE"
-
-    def _simple(self, conn) -> bool:
-        reader = SM.FrameReader()
-        sent_prog = None
-        while not self._stop.is_set():
-            ex = self.last_executed
-            if ex != sent_prog and ex >= 0:
-                conn.send(SM.joint_position(ex, self.ex.q[self.ex.target_vertex[ex]]))
-                sent_prog = ex
-            if time.monotonic() - conn.last_rx > self.idle_timeout_s:
-                raise LinkTimeout("peer silent")
-            for m in conn.poll(reader, 0.02):
-                if m.comm_type != SM.SERVICE_REQUEST:
-                    continue                                   # topics and stray replies are ignored
-                if m.msg_type == SM.PING:
-                    self._send_reply(conn, SM.frame(SM.PING, SM.SERVICE_REPLY, SM.SUCCESS, m.body))
-                    continue
-                if m.msg_type != SM.JOINT_TRAJ_PT:
-                    conn.send(SM.reply(m.msg_type, SM.FAILURE))
-                    continue
-                try:
-                    pt = SM.parse_traj_pt(m)
-                except P.ProtocolError as e:
-                    self.errors.append((400, str(e)))
-                    conn.send(SM.reply(SM.JOINT_TRAJ_PT, SM.FAILURE))
-                    continue
-                if pt.sequence >= 0 and self.faults.on_point():
-                    raise _Drop()
-                code = self._simple_point(pt, conn)
-                self._send_reply(conn, SM.reply(SM.JOINT_TRAJ_PT, code))
-        return False
-
-    def _simple_point(self, pt, conn) -> int:
-        s = pt.sequence
-        if s == SM.STOP_TRAJECTORY:
-            self._stop_motion()
-            return SM.SUCCESS
-        if s == SM.END_TRAJECTORY:
-            with self.cond:
-                self.n_total = self.acked + 1
-                self.cond.notify_all()
-            return SM.SUCCESS
-        if s in (SM.START_TRAJECTORY_DOWNLOAD, SM.START_TRAJECTORY_STREAMING):
-            with self.cond:
-                if self.done or self.stopped or self.ex.n == 0:
-                    self._new_plan("00000000", None)
-            return SM.SUCCESS
-        if s < 0 or not all(math.isfinite(v) for v in pt.joints + (pt.velocity, pt.duration)):
-            self.errors.append((400, f"bad sequence {s} or non-finite value"))
-            return SM.FAILURE
-        with self.cond:
-            if s == 0 and (self.done or self.stopped):
-                self._new_plan("00000000", None)
-            if s <= self.acked:
-                return SM.SUCCESS                            # a resent point: already queued once
-            if s != self.acked + 1:
-                self.errors.append((412, f"point {s} out of sequence (expected {self.acked + 1})"))
-                return SM.FAILURE
-        while True:                                          # back-pressure: wait for room in the buffer
-            with self.cond:
-                if self.ex.n_targets - len(self.ex.reached) < self.capacity or self._stop.is_set():
-                    break
-                self.cond.wait(0.02)
-        section = int(pt.joints[SM.SECTION_SLOT]) if 0 <= pt.joints[SM.SECTION_SLOT] < 100 else 0
-        ok, code, text = self._commit([(s, np.array(pt.joints[:6], dtype=np.float64), False, None, 0.01,
-                                        pt.joints[SM.SPRAY_SLOT] >= 0.5, section, max(pt.duration, 0.0))])
-        if not ok:
-            self.errors.append((code, text))
-            return SM.FAILURE
-        return SM.SUCCESS
-
     # ------------------------------------------------------------------------------------- log
-    def log_arrays(self) -> dict:
-        """The executed trajectory: t_s (n,), seq (n,) last reached target, q (n, 6) rad, tcp (n, 3) m and
-        axis (n, 3) unit in the world frame (W_T_base of the row's section @ FK @ tool; TCP z = spray axis),
-        spray (n,) bool."""
-        with self.cond:
-            rows = list(self.ex.rows)
+    def _arrays(self, rows) -> dict:
         if not rows:
             z = np.zeros((0, 3))
             return {"t_s": np.zeros(0), "seq": np.zeros(0, np.int64), "q": np.zeros((0, 6)), "tcp": z, "axis": z,
@@ -394,21 +339,41 @@ class Emulator:
         sec = np.array([r[4] for r in rows], dtype=np.int64)
         T = self.lim.fk(q) @ self.tool
         if self.plan is not None:
-            W = np.stack([self.plan.base_for(s) for s in sec])
-            T = W @ T
+            T = np.stack([self.plan.base_for(s) for s in sec]) @ T
         return {"t_s": t, "seq": seq, "q": q, "tcp": T[:, :3, 3], "axis": T[:, :3, 2], "spray": spray}
 
-    def write_log(self, path: str) -> int:
-        """Write the executed log as CSV (LOG_COLUMNS); returns the row count."""
-        a = self.log_arrays()
-        with open(path, "w", newline="", encoding="ascii") as fh:
+    def log_arrays(self, job: Job | None = None) -> dict:
+        """The executed trajectory of `job` (default: the current or last job): t_s (n,) robot time, seq (n,)
+        last reached target, q (n, 6) rad, tcp (n, 3) m and axis (n, 3) unit in the world frame (W_T_base of
+        the row's section @ FK @ tool; TCP z = spray axis), spray (n,) bool."""
+        if job is not None:
+            return self._arrays(job.rows)
+        with self.cond:
+            rows = list(self.ex.rows)
+        return self._arrays(rows)
+
+    def write_log(self, path: str, job: Job | None = None) -> int:
+        """Write the executed log of `job` (default: the current or last job) as CSV (LOG_COLUMNS); returns the
+        row count. Written to a temporary file first, then renamed into place."""
+        a = self.log_arrays(job)
+        tmp = f"{path}.tmp-{os.getpid()}"
+        with open(tmp, "w", newline="", encoding="ascii") as fh:
             w = csv.writer(fh)
             w.writerow(LOG_COLUMNS)
             for i in range(a["t_s"].shape[0]):
                 w.writerow([f"{a['t_s'][i]:.6f}", int(a["seq"][i])] + [f"{v:.7f}" for v in a["q"][i]] +
                            [f"{v:.6f}" for v in a["tcp"][i]] + [f"{v:.6f}" for v in a["axis"][i]] +
                            [int(a["spray"][i])])
+        os.replace(tmp, path)
         return int(a["t_s"].shape[0])
+
+
+def job_log_path(path: str, number: int, serve: int | None) -> str:
+    """Where job `number` is logged: `path` itself when one job is served, else `STEM-jobN.EXT`."""
+    if serve == 1:
+        return path
+    stem, ext = os.path.splitext(path)
+    return f"{stem}-job{number}{ext or '.csv'}"
 
 
 def read_log(path: str) -> dict:

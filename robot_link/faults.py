@@ -17,6 +17,10 @@ class FaultPlanError(ValueError):
     pass
 
 
+class InjectedDrop(Exception):
+    """Raised by a server session when the fault plan says: drop the connection now."""
+
+
 @dataclass
 class FaultPlan:
     drop_after: list = field(default_factory=list)

@@ -69,6 +69,26 @@ class Endpoint:
                 time.sleep(self.retry_s)
         raise LinkClosed("stopped")
 
+    def try_open(self) -> "Conn | None":
+        """One attempt that does not wait: accept a waiting peer (server) or connect (client), else None."""
+        if self.role == "server":
+            if self.listener is None:
+                return None
+            if self.held:
+                return Conn(self.held.pop(0)[0], self)
+            r, _, _ = select.select([self.listener], [], [], 0)
+            if not r:
+                return None
+            try:
+                s, _ = self.listener.accept()
+            except OSError:
+                return None
+            return Conn(s, self)
+        try:
+            return Conn(socket.create_connection((self.host, self.port), timeout=0.2), self)
+        except OSError:
+            return None
+
     def refuse_pending(self) -> None:
         """Server, while a peer is active: hold every connection waiting in the backlog, and turn away those held
         for longer than grace_s (one controller at a time)."""

@@ -2,10 +2,13 @@
 survive dropped connections (resume from the last acknowledged point).
 
 Native protocol: after HELLO the controller reports its last acknowledged and executed points for this plan
-(plan_id), the sender continues at the next one. Simple Message: JOINT_TRAJ_PT requests seq 0..n-1, each
-answered by a SERVICE_REPLY; after a reconnect the sender resends from the first point without a SUCCESS
-reply (the emulator answers an already-queued seq with SUCCESS and does not queue it twice); END_TRAJECTORY
-(-3) after the last point; progress from the JOINT_POSITION topic (shotsim extension, sequence = executed).
+(plan_id), the sender continues at the next one. Simple Message (a streaming client): JOINT_TRAJ_PT requests
+seq 0..n-1, each answered by a SERVICE_REPLY; after a reconnect the sender resends from the first point without
+a SUCCESS reply (the emulator answers an already-queued seq with SUCCESS and does not queue it twice);
+END_TRAJECTORY (-3) after the last point ends the job. The motion socket carries only requests and replies.
+Execution is followed on the separate state port when one is given (`state_port`): JOINT_POSITION topics of
+this job (the shotsim emulator says its job number in the replies and the topic), or, from a standard server,
+ROBOT_STATUS in_motion false with the robot at the last point after END_TRAJECTORY was acknowledged.
 """
 from __future__ import annotations
 
@@ -30,7 +33,7 @@ class LinkError(OSError):
 class Summary(NamedTuple):
     points: int
     acked: int                # last acknowledged seq
-    executed: int             # last executed seq reported by the controller (-1: none / not reported)
+    executed: int             # last executed seq reported by the controller (-1: none / not observed)
     reconnects: int
     batches: int
     seconds: float
@@ -42,7 +45,11 @@ class Sender:
     def __init__(self, plan, *, protocol: str = "native", role: str = "server", host: str = DEFAULT_HOST,
                  port: int = DEFAULT_PORT, batch: int = 10, timeout_s: float = 600.0, retry_s: float = 0.05,
                  max_reconnects: int = 100, wait_executed: bool = True, progress=None,
-                 max_jump_rad: float = DEFAULT_MAX_JUMP_RAD, idle_timeout_s: float = P.IDLE_TIMEOUT_S):
+                 max_jump_rad: float = DEFAULT_MAX_JUMP_RAD, idle_timeout_s: float = P.IDLE_TIMEOUT_S,
+                 state_port: int | None = None):
+        """state_port (Simple Message): the controller's state port to read (role client) or the port to
+        listen on for it (role server; 0: any free port, see `self.state_port`); None: execution is not
+        followed and the send ends when END_TRAJECTORY is acknowledged."""
         if protocol not in ("native", "simple-message"):
             raise ValueError(f"protocol must be native or simple-message, got {protocol!r}")
         if not 1 <= batch <= P.MAX_BATCH:
@@ -61,9 +68,15 @@ class Sender:
         refuse = _refuse_native if protocol == "native" else None
         self.endpoint = Endpoint(role, host, port, retry_s=retry_s, refuse=refuse)
         self.port = self.endpoint.port
+        self.state = StateLink(role, host, state_port) if protocol == "simple-message" and state_port is not None \
+            else None
+        self.state_port = self.state.port if self.state is not None else None
+        self.job, self._position = 0, None       # Simple Message: the controller's job number, last joints
 
     def close(self):
         self.endpoint.close()
+        if self.state is not None:
+            self.state.close()
 
     def _report(self, acked=None, executed=None):
         changed = False
@@ -192,7 +205,9 @@ class Sender:
         while True:
             if time.monotonic() > deadline:
                 raise LinkError(f"timed out after {self.timeout_s:g} s")
-            if self.end_acked and (self.executed == n - 1 or not self.wait_executed):
+            for m in self.state.poll() if self.state is not None else ():
+                self.on_state(m)
+            if self.end_acked and (self.executed == n - 1 or not self.wait_executed or self.state is None):
                 return True
             if not outstanding:
                 nxt = self.acked + 1
@@ -218,16 +233,70 @@ class Sender:
                     s = outstanding.pop(0)
                     if m.reply_code != SM.SUCCESS:
                         raise LinkError(f"controller refused point {s} (reply code {m.reply_code})")
+                    self.job = self.job or SM.reply_job(m)
                     if s == SM.END_TRAJECTORY:
                         self.end_acked = True
                     else:
                         self._report(acked=s)
                         if not outstanding:
                             self.batch = min(self.batch_max, self.batch * 2)
-                elif m.comm_type == SM.TOPIC and m.msg_type == SM.JOINT_POSITION:
-                    seq, _ = SM.parse_joint_position(m)
-                    if -1 <= seq < n:
-                        self._report(executed=seq)
+
+    def on_state(self, m) -> None:
+        """A state-port topic: progress from this job's JOINT_POSITION; from a server without job numbers,
+        done once END_TRAJECTORY is acknowledged and ROBOT_STATUS says not in motion at the last point."""
+        n = self.plan.n
+        try:
+            if m.msg_type == SM.JOINT_POSITION:
+                seq, jd = SM.parse_joint_position(m)
+                self._position = np.array(jd[:6])
+                if self.job and round(jd[SM.JOB_SLOT]) == self.job and -1 <= seq < n:
+                    self._report(executed=seq)
+            elif m.msg_type == SM.STATUS:
+                st = SM.parse_robot_status(m)
+                if not self.job and self.end_acked and st.in_motion == SM.TS_FALSE and self._position is not None \
+                        and np.max(np.abs(self._position - self.plan.joints[-1])) < 1e-3:
+                    self._report(executed=n - 1)
+        except P.ProtocolError:
+            pass
+
+
+class StateLink:
+    """The PC's end of a Simple Message state port: collects the JOINT_POSITION and ROBOT_STATUS topics. Role
+    "client" connects to the controller's state server, "server" waits for the controller to connect; either
+    way a lost connection is reopened on a later poll."""
+
+    def __init__(self, role: str, host: str, port: int, retry_s: float = 0.1):
+        self.endpoint = Endpoint(role, host, port, retry_s=retry_s)
+        self.port = self.endpoint.port
+        self.conn, self.reader, self._next_try = None, None, 0.0
+
+    def poll(self) -> list:
+        """The messages that arrived since the last call (waits for nothing)."""
+        if self.conn is None:
+            now = time.monotonic()
+            if now < self._next_try:
+                return []
+            self._next_try = now + self.endpoint.retry_s
+            self.conn = self.endpoint.try_open()
+            if self.conn is None:
+                return []
+            self.reader = SM.FrameReader()
+        out = []
+        try:
+            for _ in range(64):
+                got = self.conn.poll(self.reader, 0.0)
+                if not got and not self.reader.buf:
+                    break
+                out += got
+        except (LinkClosed, P.ProtocolError):
+            self.conn.close()
+            self.conn = None
+        return out
+
+    def close(self) -> None:
+        if self.conn is not None:
+            self.conn.close()
+        self.endpoint.close()
 
 
 def _refuse_native(sock):

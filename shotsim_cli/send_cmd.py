@@ -34,6 +34,10 @@ def add_arguments(p) -> None:
                    help="largest joint change between consecutive points, deg (default: %(default)s)")
     p.add_argument("--no-wait", action="store_true", help="finish when all points are acknowledged, without "
                    "waiting for their execution")
+    p.add_argument("--state-port", type=int, metavar="PORT", help="simple-message: the controller's state port "
+                   "(JOINT_POSITION, ROBOT_STATUS topics; abb_driver: 11002) to follow execution on; with --role "
+                   "server the port to listen on for it. Without it the send ends when END_TRAJECTORY is "
+                   "acknowledged")
 
 
 class Bar:
@@ -65,18 +69,26 @@ def run(args) -> int:
     from robot_link.joint_plan import load_plan
     from robot_link.sender import Sender
 
+    if args.state_port is not None and args.protocol != "simple-message":
+        raise ValueError("--state-port is for --protocol simple-message (the native link reports progress itself)")
+    if args.state_port is not None and not 0 <= args.state_port <= 65535:
+        raise ValueError(f"--state-port must be 0..65535, got {args.state_port}")
     plan = load_plan(args.plan_dir)
     bar = Bar(plan.n)
     sender = Sender(plan, protocol=args.protocol, role=args.role, host=args.host, port=args.port, batch=args.batch,
                     timeout_s=args.timeout, wait_executed=not args.no_wait, progress=bar,
-                    max_jump_rad=math.radians(args.max_jump_deg))
+                    max_jump_rad=math.radians(args.max_jump_deg), state_port=args.state_port)
     where = f"listening on {args.host}:{sender.port}" if args.role == "server" else f"connecting to {args.host}:{args.port}"
+    if sender.state_port is not None:
+        where += f", state port {sender.state_port}"
     print(f"send     {plan.n} points of plan {plan.plan_id} ({args.protocol}), {where}", file=sys.stderr)
     t0 = time.monotonic()
     try:
         s = sender.run()
     finally:
         bar.end()
-    print(f"sent {s.acked + 1}/{s.points} points acknowledged, {s.executed + 1} executed, {s.batches} batches, "
+    observed = args.protocol == "native" or sender.state_port is not None
+    executed = f"{s.executed + 1} executed" if observed else "execution not followed (no --state-port)"
+    print(f"sent {s.acked + 1}/{s.points} points acknowledged, {executed}, {s.batches} batches, "
           f"{s.reconnects} reconnects, {time.monotonic() - t0:.1f} s")
     return 0

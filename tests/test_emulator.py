@@ -1,5 +1,5 @@
-"""The robot emulator: 50 seeded fault trials (drops, garbage, delayed acks) resume without skipping or
-repeating a point; fuzzed input never crashes or hangs it; it refuses limit violations; its motion respects
+"""The robot emulator: 50 seeded native and 20 Simple Message fault trials (drops, garbage, delayed acks)
+resume without skipping or repeating a point; fuzzed input never crashes or hangs it; it refuses limit violations; its motion respects
 joint speed and acceleration limits and slows the TCP at corners."""
 import math
 import random
@@ -20,6 +20,7 @@ from robot_link.joint_plan import limit_violation, load_plan, plan_from_dict, ro
 from test_link import PLAN_PATH, assert_executed_once_in_order, run_link
 
 N_TRIALS = 50
+N_SM_TRIALS = 20
 
 
 @pytest.fixture(scope="module")
@@ -36,37 +37,58 @@ def test_fault_plan_parsing():
             parse_fault_plan(bad)
 
 
-def test_fifty_seeded_fault_trials(plan):
-    """Random drops (and some garbage / delayed acks) at random points, both protocols and roles: every
-    trial ends with every point executed exactly once and in order, none skipped."""
-    rng = random.Random(20261214)
-    sub = plan_from_dict({"robot": plan.robot, "tool": plan.tool.tolist(), "targets": [
+@pytest.fixture(scope="module")
+def trial_plan(plan):
+    """24 points of the small plan as linear spray moves."""
+    return plan_from_dict({"robot": plan.robot, "tool": plan.tool.tolist(), "targets": [
         {"joints": list(q), "motion": "linear", "spray": bool(s), "speed_mps": 0.5, "section": int(c)}
         for q, s, c in zip(plan.joints[:24], plan.spray[:24], plan.section[:24])]})
-    total_drops = total_reconnects = 0
-    t_ref = {p: run_link(sub, p, "client")[1].log_arrays()["t_s"][-1]      # robot time of fault-free runs
-             for p in ("native", "simple-message")}
-    for trial in range(N_TRIALS):
-        protocol = ("native", "simple-message")[trial % 2]
-        pc_role = ("server", "client")[(trial // 2) % 2]
+
+
+def _fault_trials(sub, protocol, n_trials, seed, *, garbage_always=False):
+    """n_trials seeded runs with random drops (and garbage replies, delayed acks), PC roles alternating: every
+    trial ends with every point executed exactly once and in order, none skipped. The emulator interpolates
+    joints (cartesian=False: line following is test_linear_moves_follow_the_straight_tcp_line's subject) and
+    runs at time scale 0, so a trial is bounded by CPU work, not by wall-clock waits."""
+    rng = random.Random(seed)
+    t_ref = run_link(sub, protocol, "client", cartesian=False)[1].log_arrays()["t_s"][-1]   # fault-free run
+    total_drops = garbage = 0
+    for trial in range(n_trials):
+        pc_role = ("server", "client")[trial % 2]
         items = [f"drop-after:{rng.randint(1, sub.n)}" for _ in range(rng.randint(1, 3))]
         if rng.random() < 0.5:
             items.append(f"drop-every:{rng.randint(3, 9)}")
-        if rng.random() < 0.3:
+        if garbage_always or rng.random() < 0.3:
             items.append(f"garbage-after:{rng.randint(1, sub.n)}")
         if rng.random() < 0.2:
             items.append("delay-ack:3")
-        summary, em = run_link(sub, protocol, pc_role, faults=",".join(items), batch=rng.choice([1, 4, 8, 16]))
+        summary, em = run_link(sub, protocol, pc_role, faults=",".join(items), batch=rng.choice([1, 4, 8, 16]),
+                               cartesian=False)
         assert em.faults.drops >= 1, items
         assert_executed_once_in_order(em, sub, atol=6e-6)
-        assert summary.acked == sub.n - 1 and summary.reconnects >= em.faults.drops
+        assert summary.acked == sub.n - 1 and summary.executed == sub.n - 1
+        assert summary.reconnects >= em.faults.drops
         # every reconnect has an injected cause (a drop or a garbage reply): none from a refusal or a timeout
         assert summary.reconnects <= em.faults.drops + em.faults.garbage_sent, items
         # at time scale 0 the robot waits for a full look-ahead: the faults leave its trajectory unchanged
-        assert em.log_arrays()["t_s"][-1] == pytest.approx(t_ref[protocol], abs=1e-9)
+        assert em.log_arrays()["t_s"][-1] == pytest.approx(t_ref, abs=1e-9)
+        assert len(em.jobs) == 1 and em.jobs[0].points == sub.n           # one job, whatever the drops
         total_drops += em.faults.drops
-        total_reconnects += summary.reconnects
-    assert total_drops >= N_TRIALS
+        garbage += em.faults.garbage_sent
+    return total_drops, garbage
+
+
+def test_fifty_seeded_fault_trials(trial_plan):
+    """The native link: 50 seeded trials with drops, some garbage and delayed acks, both PC roles."""
+    drops, _ = _fault_trials(trial_plan, "native", N_TRIALS, 20261214)
+    assert drops >= N_TRIALS
+
+
+def test_twenty_seeded_simple_message_fault_trials(trial_plan):
+    """Simple Message with its state port: 20 seeded trials, each with drops and a garbage reply; the sender
+    resends from the first point without SUCCESS and the emulator queues none twice; one job throughout."""
+    drops, garbage = _fault_trials(trial_plan, "simple-message", N_SM_TRIALS, 20260115, garbage_always=True)
+    assert drops >= N_SM_TRIALS and garbage == N_SM_TRIALS
 
 
 def _wait_for(cond, timeout_s=20.0):
@@ -145,7 +167,7 @@ def test_emulator_refuses_limit_violations(plan):
 @pytest.fixture(scope="module")
 def fuzz_emulators(plan):
     ems = {p: Emulator(protocol=p, port=0, plan=plan, time_scale=math.inf, idle_timeout_s=0.5,
-                       exit_when_done=False).start() for p in ("native", "simple-message")}
+                       serve=None).start() for p in ("native", "simple-message")}
     yield ems
     for em in ems.values():
         em.stop()

@@ -27,16 +27,20 @@ def plan():
 
 
 def run_link(plan, protocol, pc_role, *, faults=None, batch=8, timeout_s=20.0, time_scale=FAST, **emu_kw):
-    """Run the sender against an emulator over loopback; returns (summary, emulator) (emulator stopped)."""
+    """Run the sender against an emulator over loopback; returns (summary, emulator) (emulator stopped).
+    Simple Message runs with a state port (the PC follows execution there)."""
     fp = parse_fault_plan(faults) if isinstance(faults, str) or faults is None else faults
-    kw = dict(protocol=protocol, plan=plan, time_scale=time_scale, faults=fp, retry_s=0.005, **emu_kw)
+    kw = dict(protocol=protocol, plan=plan, time_scale=time_scale, faults=fp, retry_s=0.005, state_period_s=0.01,
+              **emu_kw)
+    sm = protocol == "simple-message"
     if pc_role == "server":
-        s = Sender(plan, protocol=protocol, role="server", port=0, batch=batch, timeout_s=timeout_s, retry_s=0.005)
-        em = Emulator(role="client", port=s.port, **kw).start()
+        s = Sender(plan, protocol=protocol, role="server", port=0, batch=batch, timeout_s=timeout_s, retry_s=0.005,
+                   state_port=0 if sm else None)
+        em = Emulator(role="client", port=s.port, state_port=s.state_port, **kw).start()
     else:
         em = Emulator(role="server", port=0, **kw).start()
         s = Sender(plan, protocol=protocol, role="client", port=em.port, batch=batch, timeout_s=timeout_s,
-                   retry_s=0.005)
+                   retry_s=0.005, state_port=em.state_port)
     try:
         summary = s.run()
         assert em.wait(10.0), "emulator did not finish"

@@ -59,6 +59,26 @@ def test_reply_and_constants():
     assert ext.joints[SM.SPRAY_SLOT] == 1.0 and ext.joints[SM.SECTION_SLOT] == 2.0
 
 
+def test_robot_status_wire_order_and_job_extension():
+    """ROBOT_STATUS (13, TOPIC): seven int32 in industrial's robot_status.cpp / abb_driver's ROS_messages.sys
+    order drives_powered, e_stopped, error_code, in_error, in_motion, mode, motion_possible."""
+    st = SM.RobotStatus(drives_powered=1, e_stopped=0, error_code=422, in_error=1, in_motion=0, mode=2,
+                        motion_possible=1)
+    wire = SM.robot_status(st)
+    assert wire == struct.pack("<4i7i", 40, 13, 1, 0, 1, 0, 422, 1, 0, 2, 1)
+    assert SM.parse_robot_status(SM.decode(wire)) == st
+    assert SM.RobotStatus() == (-1, -1, 0, -1, -1, -1, -1)              # all unknown by default
+    with pytest.raises(ProtocolError):
+        SM.parse_robot_status(SM.decode(SM.frame(13, 1, 0, b"\x00" * 24)))
+    # the job number: dummy_data[7] of a JOINT_TRAJ_PT reply, joint_data[7] of JOINT_POSITION
+    r = SM.decode(SM.reply(SM.JOINT_TRAJ_PT, SM.SUCCESS, job=3))
+    assert SM.reply_job(r) == 3 and struct.unpack_from("<10f", r.body)[7] == 3.0
+    assert SM.reply_job(SM.decode(SM.reply(SM.JOINT_TRAJ_PT, SM.SUCCESS))) == 0          # a standard reply
+    assert SM.reply_job(SM.decode(SM.frame(SM.JOINT_TRAJ_PT, SM.SERVICE_REPLY, SM.SUCCESS))) == 0   # no body
+    seq, jd = SM.parse_joint_position(SM.decode(SM.joint_position(4, [0.5] * 6, job=2)))
+    assert seq == 4 and jd[:6] == (0.5,) * 6 and jd[7] == 2.0 and jd[6] == jd[8] == jd[9] == 0.0
+
+
 def test_frame_reader_splits_and_refuses_oversize_before_reading():
     a, b = SM.traj_pt_request(0, [0] * 6, 1, 1), SM.reply(11, 1)
     r = SM.FrameReader()
