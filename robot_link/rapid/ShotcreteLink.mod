@@ -146,12 +146,16 @@ MODULE ShotcreteLink
                 StartMove;
                 last_acked := last_executed;
                 n_points := last_executed + 1;
+                plan_id := "00000000";  ! the job is over: the next HELLO starts a new one
                 SendLine "STAT STOP " + NumToStr(last_acked, 0) + " " + NumToStr(last_executed, 0) + " 0";
             CASE "HB":
                 SendLine "HB";
             CASE "BYE":
                 ExecuteBuffered;
                 SetDO doPump, 0;
+                IF last_executed >= n_points - 1 THEN
+                    plan_id := "00000000";  ! every point executed: the job is over
+                ENDIF
                 SendLine "BYE";
                 RETURN;
             DEFAULT:
