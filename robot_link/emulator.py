@@ -219,7 +219,9 @@ class Emulator:
         """(cond held) Begin the next job: wait until the previous job's motion has ended, then reset."""
         while self.ex.n and not self.ex.done and not self._stop.is_set():
             self.cond.wait(0.02)
-        self._record_if_done()
+        job = self._record_if_done()              # normally the motion thread has done so already
+        if job is not None and self.on_job is not None:
+            self.on_job(job)
         self.ex.reset()
         self.job += 1
         self.job_open, self._recorded, self.mode = True, False, mode
