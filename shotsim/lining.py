@@ -1,0 +1,328 @@
+"""The lining (SPEC §12): the steady-state layer of an unbounded run of identical sections, each `increment`
+Δy further along -y, and its metrics over one period; the increment that best meets the goal; the same
+metrics over the middle period of an exact multi-section run. jnp (jit, vmap, grad in h and in Δy).
+
+Steady state. A section's layer h (sorted face order) is resampled on a regular raster of the chart
+(s = arc length along the mean cross-section, `DeviceScene.row_arc`; y), cell `cell_m`: every face above
+ground splats its value to its 4 raster nodes with bilinear weights, a node holds the weighted mean (the
+weights are static, so this is one scatter-add). The lining at a face f of the period window is
+
+    H_f = h_f + sum_{k != 0} R(s_f, y_f + k Δy)          (R: the raster, bilinear; 0 off the raster)
+
+the face's own layer exactly (k = 0) plus every shifted copy, k = -K..K with K covering `reach_m` around
+the centre c. Metrics are taken over the faces above ground of the window [c - Δy/2, c + Δy/2] with §6's
+definitions; the window's ends are soft over `edge_m` (weights ramp 1 -> 0 over edge_m around each end, so
+the metrics are continuous in Δy; edge_m = 0 is the hard window). See docs/lining.md.
+
+Static structure (`LiningPlan`, numpy, once per scene and increment grid): the raster's splat weights, the
+window faces sorted by |y - c| (the window of increment i is a prefix of that list), and per increment a
+box [lo, hi] it may take (its window is sized for hi, its shifts for lo); a traced increment outside its box
+gives NaN metrics.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from shotsim.metrics import METRIC_NAMES, section_bounds
+from shotsim.model import GROUND_TOL_M
+
+DEFAULT_CELL_M = 0.03      # raster cell (m of arc and m along y); 0.02-0.04 m agree within 0.003 nstd
+DEFAULT_EDGE_M = 0.01      # soft ends of the period window (m)
+INCREMENT_MIN_M = 0.10     # default increment grid: 0.10, 0.15, ... up to the section width
+INCREMENT_STEP_M = 0.05
+GRID_SLACK_M = 0.002       # a grid increment may move this far from its nominal value (gradients, differences)
+
+
+def default_increments(max_m: float, *, lo: float = INCREMENT_MIN_M, step: float = INCREMENT_STEP_M) -> np.ndarray:
+    """The default increment grid (m): lo, lo + step, ... up to max_m (the section width), at least [lo]."""
+    n = max(int(math.floor((float(max_m) - lo) / step + 1e-6)) + 1, 1)
+    return np.round(lo + step * np.arange(n), 9)
+
+
+def lining_reach(y_lo, y_hi, centre_m: float, *, step: float = 0.1) -> float:
+    """A `reach_m` for layers with section bounds y_lo, y_hi (m, arrays over a batch): the largest distance
+    from centre_m to a bound, rounded up to `step` (so that batches share a compilation)."""
+    far = max(float(np.max(centre_m - np.asarray(y_lo))), float(np.max(np.asarray(y_hi) - centre_m)), step)
+    return float(step * math.ceil(far / step - 1e-9))
+
+
+def advance_m_per_min(increment_m, projection_time_s):
+    """Advance rate of the lining front (m/min): one increment per projection of the path."""
+    return increment_m / projection_time_s * 60.0
+
+
+@functools.partial(jax.tree_util.register_dataclass,
+                   data_fields=["face_y", "splat_face", "splat_node", "splat_w", "node_inv", "win_face", "win_dy",
+                                "win_row", "win_a", "increments", "box_lo", "box_hi", "slot_nf", "slot_k"],
+                   meta_fields=["centre_m", "reach_m", "cell_m", "edge_m", "s0", "y0", "n_s", "n_y",
+                                "n_samples"])
+@dataclasses.dataclass(frozen=True)
+class LiningPlan:
+    """Static structure of the lining on one prepared scene (build with `lining_plan`).
+
+    face_y (nf,) f32: the faces' centroid y (sorted order; for the section bounds).
+    Raster: node (i, j) at s = s0 + i cell_m, y = y0 + j cell_m, flat index i n_y + j, shape (n_s, n_y).
+    splat_face (n_sp,) int32 sorted-face index of each face above ground on the raster; splat_node,
+    splat_w (n_sp, 4) its nodes and bilinear weights; node_inv (n_s n_y,) 1 / sum of weights (0: no face).
+    Window: win_face (F,) sorted-face indices of the faces above ground within the widest window, by
+    |y - c|; win_dy (F,) y - c (m); win_row, win_a (F,) raster row below the face and fraction to the next.
+    Increments (n_inc,): nominal values (m) and boxes box_lo..box_hi a traced value may take; slot_nf
+    (n_inc,) the window prefix length, slot_k (n_inc,) shifts each side. centre_m c, reach_m (m): copies are
+    summed over |y - c| <= reach_m. n_samples: shifted samples per increment (padded)."""
+
+    face_y: jax.Array
+    splat_face: jax.Array
+    splat_node: jax.Array
+    splat_w: jax.Array
+    node_inv: jax.Array
+    win_face: jax.Array
+    win_dy: jax.Array
+    win_row: jax.Array
+    win_a: jax.Array
+    increments: jax.Array
+    box_lo: jax.Array
+    box_hi: jax.Array
+    slot_nf: jax.Array
+    slot_k: jax.Array
+    centre_m: float
+    reach_m: float
+    cell_m: float
+    edge_m: float
+    s0: float
+    y0: float
+    n_s: int
+    n_y: int
+    n_samples: int
+
+
+def face_chart_sy(dev, lay):
+    """(s, y, above) of every face (sorted order), numpy float64: s the arc length along the mean
+    cross-section at the face's chart theta (m), y (m), above: centroid above ground + GROUND_TOL_M."""
+    row_arc = np.asarray(dev.row_arc, np.float64)
+    theta_grid = lay.chart_theta0 + lay.chart_dtheta * np.arange(len(row_arc))
+    s = np.interp(np.asarray(dev.face_theta, np.float64), theta_grid, row_arc)
+    above = np.asarray(dev.face_z, np.float64) > lay.ground_z + GROUND_TOL_M
+    return s, np.asarray(dev.face_y, np.float64), above
+
+
+def lining_plan(dev, lay, increments=None, *, box=None, centre_m: float | None = None, reach_m: float | None = None,
+                cell_m: float = DEFAULT_CELL_M, edge_m: float = DEFAULT_EDGE_M,
+                slack_m: float = GRID_SLACK_M) -> LiningPlan:
+    """The static structure of the lining on a prepared scene (dev: DeviceScene, lay: Layout), numpy.
+
+    increments: (n_inc,) m, a grid (each may move by slack_m); or box=(lo, hi): one increment anywhere in
+    [lo, hi] (the gradient). centre_m: c, the period's centre (default: the middle of the mesh in y).
+    reach_m: half-length around c over which shifted copies are summed (default: to the farther end of the
+    mesh); a layer reaching beyond it is flagged (`in_reach` False). Raises ValueError for an increment
+    <= 0 or a window off the mesh."""
+    s, y, above = face_chart_sy(dev, lay)
+    if box is not None:
+        lo, hi = np.array([float(box[0])]), np.array([float(box[1])])
+        nominal = 0.5 * (lo + hi)
+    else:
+        nominal = np.atleast_1d(np.asarray(increments, np.float64))
+        lo, hi = nominal - slack_m, nominal + slack_m
+    if nominal.size == 0 or not np.all(lo > 0) or not np.all(hi >= lo):
+        raise ValueError(f"increments must be > 0 m (got {nominal.tolist()})")
+    y_min, y_max = float(y.min()), float(y.max())
+    c = 0.5 * (y_min + y_max) if centre_m is None else float(centre_m)
+    reach = max(c - y_min, y_max - c) if reach_m is None else float(reach_m)
+    half = 0.5 * float(hi.max()) + 0.5 * edge_m
+    if c - half < y_min or c + half > y_max:
+        raise ValueError(f"a period of {float(hi.max()):g} m around y {c:g} m leaves the mesh (y {y_min:.2f}.."
+                         f"{y_max:.2f} m)")
+    g = float(cell_m)
+    # raster over the faces above ground, y within c +- (reach + 2 cells)
+    s0 = float(s[above].min()) - 2 * g
+    y0 = max(c - reach, y_min) - 2 * g
+    n_s = int(math.floor((float(s[above].max()) - s0) / g)) + 3
+    n_y = int(math.floor((min(c + reach, y_max) + 2 * g - y0) / g)) + 2
+    sp = np.nonzero(above & (y >= y0) & (y < y0 + (n_y - 1) * g))[0]
+    u, v = (s[sp] - s0) / g, (y[sp] - y0) / g
+    i, j = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
+    a, b = u - i, v - j
+    node = np.stack([i * n_y + j, i * n_y + j + 1, (i + 1) * n_y + j, (i + 1) * n_y + j + 1], axis=1)
+    w = np.stack([(1 - a) * (1 - b), (1 - a) * b, a * (1 - b), a * b], axis=1)
+    wsum = np.bincount(node.ravel(), weights=w.ravel(), minlength=n_s * n_y)
+    node_inv = np.where(wsum > 0, 1.0 / np.where(wsum > 0, wsum, 1.0), 0.0)
+    # the window faces, nearest the centre first
+    dy = y - c
+    cand = np.nonzero(above & (np.abs(dy) <= half + 1e-9))[0]
+    win = cand[np.argsort(np.abs(dy[cand]), kind="stable")]
+    adist = np.abs(dy[win])
+    slot_nf = np.searchsorted(adist, 0.5 * hi + 0.5 * edge_m + 1e-9, side="right")
+    slot_k = np.floor((reach + 0.5 * hi + 0.5 * edge_m) / lo).astype(np.int64)
+    uw = (s[win] - s0) / g
+    i32, f32 = (lambda x: jnp.asarray(np.asarray(x, np.int32))), (lambda x: jnp.asarray(np.asarray(x, np.float32)))
+    return LiningPlan(
+        face_y=f32(y), splat_face=i32(sp), splat_node=i32(node), splat_w=f32(w), node_inv=f32(node_inv),
+        win_face=i32(win), win_dy=f32(dy[win]), win_row=i32(np.floor(uw)), win_a=f32(uw - np.floor(uw)),
+        increments=f32(nominal), box_lo=f32(lo), box_hi=f32(hi), slot_nf=i32(slot_nf), slot_k=i32(slot_k),
+        centre_m=c, reach_m=reach, cell_m=g, edge_m=float(edge_m), s0=s0, y0=y0, n_s=n_s, n_y=n_y,
+        n_samples=max(int(np.max(slot_nf * 2 * slot_k)), 1))
+
+
+def window_weights(dy_rel, increment, edge_m: float):
+    """Weight (0..1) of a face at y - c = dy_rel in the period window of length `increment` (m): 1 inside,
+    0 outside, a linear ramp over edge_m centred on each end (edge_m = 0: the hard window |dy_rel| <= Δy/2)."""
+    if edge_m <= 0:
+        return (jnp.abs(dy_rel) <= 0.5 * increment).astype(jnp.float32)
+    return jnp.clip(0.5 + (0.5 * increment - jnp.abs(dy_rel)) / edge_m, 0.0, 1.0)
+
+
+def weighted_metrics(H, w):
+    """§6 metrics of values H (..., F) m over faces with weights w (..., F) in [0, 1] (face-count weighting;
+    fractional at soft window ends): dict of METRIC_NAMES -> (...,) (cm, nstd, coverage)."""
+    n = jnp.sum(w, axis=-1)
+    mean = jnp.sum(w * H, axis=-1) / n
+    var = jnp.sum(w * (H - mean[..., None]) ** 2, axis=-1) / n
+    std = jnp.sqrt(jnp.maximum(var, 1e-30))
+    return {"mean_cm": 100.0 * mean, "std_cm": 100.0 * std, "nstd": std / mean,
+            "max_cm": 100.0 * jnp.max(jnp.where(w > 0, H, 0.0), axis=-1),
+            "coverage": jnp.sum(jnp.where(H > 0, w, 0.0), axis=-1) / n}
+
+
+def raster(plan: LiningPlan, h):
+    """The layer h (nf,) m (sorted face order) on the plan's raster: (n_s * n_y,) m, node-weighted means."""
+    acc = jnp.zeros(plan.n_s * plan.n_y, h.dtype)
+    acc = acc.at[plan.splat_node].add(plan.splat_w * h[plan.splat_face][:, None])
+    return acc * plan.node_inv
+
+
+def _slot_values(plan: LiningPlan, h, G, increment, nf, K):
+    """Lining values (F,) m on the window faces and their weights (F,) for one increment (traced)."""
+    F = plan.win_face.shape[0]
+    q = jnp.arange(plan.n_samples, dtype=jnp.int32)
+    nk = jnp.maximum(2 * K, 1)
+    p = q // nk
+    r = q - p * nk
+    k = jnp.where(r < K, r - K, r - K + 1).astype(increment.dtype)
+    ok = q < nf * 2 * K
+    p = jnp.where(ok, p, 0)
+    v = (plan.centre_m - plan.y0 + plan.win_dy[p] + k * increment) / plan.cell_m
+    j = jnp.floor(v)
+    b = v - j
+    ok = ok & (j >= 0) & (j <= plan.n_y - 2)
+    base = plan.win_row[p] * plan.n_y + jnp.clip(j, 0, plan.n_y - 2).astype(jnp.int32)
+    a = plan.win_a[p]
+    val = ((1 - a) * ((1 - b) * G[base] + b * G[base + 1])
+           + a * ((1 - b) * G[base + plan.n_y] + b * G[base + plan.n_y + 1]))
+    shifted = jax.ops.segment_sum(jnp.where(ok, val, 0.0), p, num_segments=F, indices_are_sorted=True)
+    w = window_weights(plan.win_dy, increment, plan.edge_m) * (jnp.arange(F) < nf)
+    return h[plan.win_face] + shifted, w
+
+
+def _values_one(plan: LiningPlan, h, increments):
+    G = raster(plan, h)
+
+    def slot(x):
+        d, nf, K = x
+        return _slot_values(plan, h, G, d, nf, K)
+
+    return jax.lax.map(slot, (increments, plan.slot_nf, plan.slot_k))
+
+
+def _over_sets(f, h, *per_set):
+    """Apply f(h (nf,), *scalars) -> pytree over the leading dims of h (..., nf); per_set arrays broadcast
+    to those dims."""
+    lead = h.shape[:-1]
+    if not lead:
+        return f(h, *per_set)
+    flat = [jnp.broadcast_to(x, lead).reshape(-1) for x in per_set]
+    out = jax.vmap(f)(h.reshape((-1, h.shape[-1])), *flat)
+    return jax.tree_util.tree_map(lambda x: x.reshape(lead + x.shape[1:]), out)
+
+
+def _increments_of(plan, increments):
+    return plan.increments if increments is None else jnp.asarray(increments, jnp.float32).reshape(-1)
+
+
+@jax.jit
+def lining_values(plan: LiningPlan, h, increments=None):
+    """Lining thickness (m) on the window faces (`plan.win_face`) and their window weights: h (..., nf) m,
+    sorted face order; increments (n_inc,) m (default plan.increments) -> (H, w), each (..., n_inc, F);
+    entries past plan.slot_nf[i] have weight 0."""
+    inc = _increments_of(plan, increments)
+    return _over_sets(lambda hh: _values_one(plan, hh, inc), jnp.asarray(h, jnp.float32))
+
+
+@jax.jit
+def lining_metrics(plan: LiningPlan, h, increments=None):
+    """Lining metrics of layers h (..., nf) m (sorted face order) at each increment (n_inc,) m (default
+    plan.increments; traced, differentiable; each within its box, else NaN). The sets are vmapped, the
+    increments a compiled loop (memory: sets x plan.n_samples per increment).
+
+    Returns dict: METRIC_NAMES (mean_cm, std_cm, nstd, max_cm, coverage) and increment_m, each
+    (..., n_inc); section_width_m (...,) m of the layer (§6 bounds); in_reach (...,) bool: the layer lies
+    within centre_m +- reach_m (else copies are missing and the metrics are too low)."""
+    inc = _increments_of(plan, increments)
+    h = jnp.asarray(h, jnp.float32)
+
+    def one(hh):
+        H, w = _values_one(plan, hh, inc)
+        m = weighted_metrics(H, w)
+        inside = (inc >= plan.box_lo) & (inc <= plan.box_hi)
+        m = {k: jnp.where(inside, x, jnp.nan) for k, x in m.items()}
+        y_lo, y_hi = section_bounds(hh, plan.face_y)
+        m["increment_m"] = inc
+        m["section_width_m"] = y_hi - y_lo
+        m["in_reach"] = (plan.centre_m - y_lo <= plan.reach_m + 1e-6) & (y_hi - plan.centre_m <= plan.reach_m + 1e-6)
+        return m
+
+    return _over_sets(one, h)
+
+
+def choose_increment(lin: dict, *, target_mean_cm: float | None = 5.0, tol_cm: float = 0.5,
+                     min_coverage: float | None = 0.9) -> dict:
+    """Per set, the increment that best meets the goal (defaults as results.analysis.Goal): least lining
+    nstd among increments <= the section width with |mean_cm - target| <= tol_cm and coverage >=
+    min_coverage (None switches a constraint off). lin: `lining_metrics` output ((..., n_inc) arrays).
+
+    Returns dict of (...,): index (int32), increment_m, the five metrics at it, meets_goal (bool), and
+    mean_gap_cm, coverage_gap: how far it misses each constraint (0 when met). Where no increment meets
+    the goal, the one with the least total miss (mean_gap_cm / target + coverage_gap, ties by nstd)."""
+    inc, nstd, mean, cov = lin["increment_m"], lin["nstd"], lin["mean_cm"], lin["coverage"]
+    zero = jnp.zeros_like(mean)
+    mean_gap = zero if target_mean_cm is None else jnp.maximum(jnp.abs(mean - target_mean_cm) - tol_cm, 0.0)
+    cov_gap = zero if min_coverage is None else jnp.maximum(min_coverage - cov, 0.0)
+    allowed = (inc <= lin["section_width_m"][..., None] + 1e-6) & jnp.isfinite(nstd)
+    allowed = allowed | ~jnp.any(allowed, axis=-1, keepdims=True)      # a layer narrower than every increment
+    miss = mean_gap / (target_mean_cm or 1.0) + cov_gap
+    meets = allowed & (miss <= 0)
+    big = jnp.float32(jnp.inf)
+    best_ok = jnp.argmin(jnp.where(meets, nstd, big), axis=-1)
+    score = jnp.where(allowed, miss + 1e-6 * jnp.nan_to_num(nstd, nan=1e3), big)
+    idx = jnp.where(jnp.any(meets, axis=-1), best_ok, jnp.argmin(score, axis=-1)).astype(jnp.int32)
+    take = lambda x: jnp.take_along_axis(x, idx[..., None], axis=-1)[..., 0]
+    out = {k: take(lin[k]) for k in METRIC_NAMES + ("increment_m",)}
+    out.update(index=idx, meets_goal=jnp.any(meets, axis=-1), mean_gap_cm=take(mean_gap), coverage_gap=take(cov_gap))
+    return out
+
+
+def run_lining_metrics(h, face_y, face_z, ground_z: float, increment, *, centre_m=None,
+                       edge_m: float = DEFAULT_EDGE_M) -> dict:
+    """Lining metrics over the middle period of an EXACT multi-section layer (`simulate --sections N
+    --increment DY`): h (..., nf) m with face centroid y, z (nf,) in the same face order; increment m,
+    scalar or (...,); the window [c - Δy/2, c + Δy/2] with the soft ends and weights of `lining_metrics`,
+    c = centre_m (scalar or (...,)) or else the middle of the layer's §6 section bounds (the middle of the
+    run, away from both ends). Returns dict of (...,): METRIC_NAMES, increment_m, centre_m."""
+    face_y, face_z = jnp.asarray(face_y), jnp.asarray(face_z)
+    above = face_z > ground_z + GROUND_TOL_M
+    auto = centre_m is None
+
+    def one(hh, d, c):
+        if auto:
+            y_lo, y_hi = section_bounds(hh, face_y)
+            c = 0.5 * (y_lo + y_hi)
+        m = weighted_metrics(hh, window_weights(face_y - c, d, edge_m) * above)
+        m.update(increment_m=d, centre_m=c)
+        return m
+
+    f32 = lambda x: jnp.asarray(0.0 if x is None else x, jnp.float32)
+    return _over_sets(one, jnp.asarray(h, jnp.float32), f32(increment), f32(centre_m))

@@ -1,0 +1,286 @@
+"""The lining (shotsim.lining, SPEC §12): the steady state predicted from one section against the middle
+period of exact multi-section runs on the default tunnel, analytic and invariant cases, a float64 reference
+of the periodisation, gradients in the increment and in h, the increment chooser.
+
+The exact runs are the sum of independent sections at y0 = (K - k) Δy, k = 0..2K, on the same mesh, the
+same sum as `sweeps.offset.run_sections` without --on-post-mesh; the middle section (k = K, y0 = 0) is the
+single section of the prediction and the middle of the run is y = 0, so both windows are [-Δy/2, Δy/2]. K
+covers the layer: sections further away than the layer's half-width + Δy/2 add nothing to that window.
+All sections of one path type share one compilation (common padded sizes)."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+# name: (trajectory overrides, increment Δy m). Δy is a good overlap for each (well inside the layer width).
+SETS = {
+    "straight-const": (dict(path="straight", speed=0.2, flow_high=4.0, duty=1.0), 0.30),
+    "straight-pulsed": (dict(path="straight", speed=0.3), 0.35),
+    "straight-circles-best": (dict(path="straight-circles", speed=0.4, radius=0.5, frequency=5.0), 0.40),
+    "straight-circles": (dict(path="straight-circles", speed=0.5, radius=0.2, frequency=3.0), 0.50),
+    "zigzag-circles-a": (dict(path="zigzag-circles", speed=0.3, radius=0.1, frequency=4.0, h_dist=0.3, v_dist=0.2), 0.45),
+    "zigzag-circles-b": (dict(path="zigzag-circles", speed=0.4, radius=0.15, frequency=6.0, h_dist=0.4, v_dist=0.3), 0.60),
+}
+REACH_M = 1.2           # every layer above lies within |y| <= 0.73 m
+
+
+def _half_width_bound(t) -> float:
+    """A bound (m) on the layer's half-width in y: the deposit reaches < 0.29 m from the path."""
+    return 0.29 + (t.radius if t.has_circles else 0.0) + (0.5 * t.h_dist if t.is_zigzag else 0.0)
+
+
+@pytest.fixture(scope="module")
+def runs(default_sim):
+    """{name: (single (nf,) float64, exact run (nf,) float64, Δy, n_sections)}, sorted face order."""
+    from shotsim import Trajectory
+    from shotsim.simulate import Shapes
+
+    sim = default_sim
+    plans = {}
+    for name, (kw, d) in SETS.items():
+        t = Trajectory(**kw)
+        K = int(math.ceil((_half_width_bound(t) + 0.5 * d) / d))
+        plans[name] = (d, K, [dataclasses.replace(t, y0=(K - k) * d) for k in range(2 * K + 1)])
+    out = {}
+    for path in {kw["path"] for kw, _ in SETS.values()}:
+        names = [n for n, (kw, _) in SETS.items() if kw["path"] == path]
+        shapes = sim.measure([t for n in names for t in plans[n][2]])
+        common = Shapes(max(s.n_vertices for s in shapes), max(s.n_steps for s in shapes), 0)
+        for n in names:
+            d, K, trajs = plans[n]
+            hs = np.stack([np.asarray(sim.run(t, common).heightmap, np.float64) for t in trajs])
+            out[n] = (hs[K], hs.sum(axis=0), d, 2 * K + 1)
+    return out
+
+
+def test_prediction_matches_exact_runs(default_sim, runs):
+    """Must show (issue 12): the steady state from one section equals the middle period of the exact run
+    within 0.03 nstd and 3 % mean, for straight, straight-circles and zigzag-circles sets."""
+    from shotsim.lining import METRIC_NAMES, lining_metrics, lining_plan, run_lining_metrics
+
+    dev, lay = default_sim.dev, default_sim.layout
+    names = list(runs)
+    incs = np.array([runs[n][2] for n in names])
+    plan = lining_plan(dev, lay, incs, centre_m=0.0, reach_m=REACH_M)
+    pred = lining_metrics(plan, np.stack([runs[n][0] for n in names]))
+    exact = run_lining_metrics(np.stack([runs[n][1] for n in names]), dev.face_y, dev.face_z, lay.ground_z, incs)
+    rows = []
+    for i, n in enumerate(names):
+        p = {k: float(pred[k][i, i]) for k in METRIC_NAMES}
+        e = {k: float(exact[k][i]) for k in METRIC_NAMES}
+        rows.append(f"{n:22s} dy {incs[i]:.2f} N {runs[n][3]:2d}  pred mean {p['mean_cm']:7.3f} nstd {p['nstd']:.4f} "
+                    f"cov {p['coverage']:.4f} | exact mean {e['mean_cm']:7.3f} nstd {e['nstd']:.4f} cov {e['coverage']:.4f}")
+        assert bool(pred["in_reach"][i])
+        assert abs(float(exact["centre_m"][i])) < 0.03             # the run's middle is its middle section
+        assert abs(p["nstd"] - e["nstd"]) <= 0.03, rows[-1]
+        assert abs(p["mean_cm"] / e["mean_cm"] - 1.0) <= 0.03, rows[-1]
+        assert abs(p["coverage"] - e["coverage"]) <= 0.01, rows[-1]
+        # measured: within 0.003 nstd and 1 % mean; keep a margin under the issue's bound, not at it
+        assert abs(p["nstd"] - e["nstd"]) <= 0.01 and abs(p["mean_cm"] / e["mean_cm"] - 1.0) <= 0.015, rows[-1]
+    print("\n" + "\n".join(rows))
+    # the issue's numbers for the best Table 1 set at 0.4 m (middle of an exact 9-section run): 19.89 cm, 0.225
+    k = names.index("straight-circles-best")
+    assert abs(float(pred["nstd"][k, k]) - 0.225) < 0.01 and abs(float(pred["mean_cm"][k, k]) / 19.89 - 1) < 0.01
+
+
+def _ring_spacing(scene) -> float:
+    """y spacing (m) of the vertex rings of the structured default tunnel mesh."""
+    vy = np.unique(np.round(scene.vertices[:, 1], 6))
+    return float((vy[-1] - vy[0]) / (len(vy) - 1))
+
+
+def test_uniform_in_y_layer(default_sim, default_scene):
+    """A layer C on the faces above ground with |y| < W/2 (0 elsewhere): every window face whose shifted
+    positions stay 2 raster cells from the layer's ends gets exactly C x (number of copies covering it), so
+    W = n Δy gives n C; the period mean is C W / Δy (the mean scales like 1 / Δy) up to the raster's
+    smoothing of the two sharp ends."""
+    import jax.numpy as jnp
+
+    from shotsim.lining import face_chart_sy, lining_metrics, lining_plan, lining_values
+
+    dev, lay = default_sim.dev, default_sim.layout
+    _, y, above = face_chart_sy(dev, lay)
+    W, C = 21 * _ring_spacing(default_scene), 0.01                   # the layer ends between face rows
+    h = np.where(above & (np.abs(y) < W / 2), C, 0.0)
+    incs = np.array([W / 3, W / 5, W / 2, 0.2, 0.25, 0.33, 0.41])
+    plan = lining_plan(dev, lay, incs, centre_m=0.0, reach_m=0.6)
+    H, _ = lining_values(plan, h)
+    m = lining_metrics(plan, h)
+    g = plan.cell_m
+    for i, d in enumerate(incs):
+        nf = int(plan.slot_nf[i])
+        yf = np.asarray(plan.win_dy, np.float64)[:nf]
+        pos = yf[:, None] + d * np.arange(-8, 9)[None, :]                # k = 0 included
+        clear = np.all(np.abs(np.abs(pos) - W / 2) > 2 * g, axis=1)
+        count = np.sum(np.abs(pos) < W / 2, axis=1)
+        assert clear.sum() >= (500 if i < 3 else 0)         # W = n Δy: the ends meet in bands of 4 cells
+        np.testing.assert_allclose(np.asarray(H[i, :nf])[clear], C * count[clear], rtol=2e-6)
+        assert abs(float(m["mean_cm"][i]) / (100 * C * W / d) - 1) < 0.015
+    for i in (0, 1):                                                  # W = 3 Δy, 5 Δy: n C but at the ends
+        assert np.isclose(float(m["mean_cm"][i]), 100 * C * round(W / incs[i]), rtol=0.01)
+        assert float(m["nstd"][i]) < 0.02
+
+
+def test_no_overlap_gives_the_section(default_sim, runs):
+    """An increment wider than the layer + 2 cells: no copy reaches the window, so the lining metrics are
+    the layer's own over the same window (run_lining_metrics on the single section, centred at c)."""
+    from shotsim.lining import METRIC_NAMES, lining_metrics, lining_plan, run_lining_metrics
+
+    dev, lay = default_sim.dev, default_sim.layout
+    h = runs["straight-circles"][0]                                    # width 0.86 m
+    plan = lining_plan(dev, lay, [1.0], centre_m=0.0, reach_m=REACH_M)
+    p = lining_metrics(plan, h)
+    e = run_lining_metrics(h, dev.face_y, dev.face_z, lay.ground_z, 1.0, centre_m=0.0)
+    for k in METRIC_NAMES:
+        np.testing.assert_allclose(float(p[k][0]), float(e[k]), rtol=2e-5)
+    assert float(p["section_width_m"]) < 0.9
+
+
+def _reference_values(scene, dev, lay, plan, h, d):
+    """float64 numpy reference of the periodisation (independent code from the definition in
+    docs/lining.md, on the plan's raster grid): (face indices (sorted order), H (m), window weights)."""
+    cen = scene.face_centroids[np.asarray(dev.sorted_to_mesh)]
+    theta, y, _ = scene.to_chart(cen)
+    row_arc = np.asarray(dev.row_arc, np.float64)
+    s = np.interp(theta, lay.chart_theta0 + lay.chart_dtheta * np.arange(len(row_arc)), row_arc)
+    above = cen[:, 2] > lay.ground_z + 0.01
+    g, n_s, n_y = plan.cell_m, plan.n_s, plan.n_y
+    u, v = (s - plan.s0) / g, (y - plan.y0) / g
+    on = above & (v >= 0) & (v <= n_y - 1)
+    num, den = np.zeros((n_s, n_y)), np.zeros((n_s, n_y))
+    for f in np.nonzero(on)[0]:
+        i, j = int(math.floor(u[f])), int(math.floor(v[f]))
+        a, b = u[f] - i, v[f] - j
+        for di, dj, w in ((0, 0, (1 - a) * (1 - b)), (0, 1, (1 - a) * b), (1, 0, a * (1 - b)), (1, 1, a * b)):
+            num[i + di, j + dj] += w * h[f]
+            den[i + di, j + dj] += w
+    R = np.where(den > 0, num / np.where(den > 0, den, 1), 0.0)
+
+    def sample(f, yq):
+        vq = (yq - plan.y0) / g
+        i, j = int(math.floor(u[f])), int(math.floor(vq))
+        if j < 0 or j > n_y - 2:
+            return 0.0
+        a, b = u[f] - i, vq - j
+        return ((1 - a) * ((1 - b) * R[i, j] + b * R[i, j + 1]) + a * ((1 - b) * R[i + 1, j] + b * R[i + 1, j + 1]))
+
+    c, e = plan.centre_m, plan.edge_m
+    w = np.clip(0.5 + (0.5 * d - np.abs(y - c)) / e, 0.0, 1.0) * above
+    faces = np.nonzero(w > 0)[0]
+    H = np.array([h[f] + sum(sample(f, y[f] + k * d) for k in range(-40, 41) if k) for f in faces])
+    return faces, H, w[faces]
+
+
+def test_float64_reference(default_sim, default_scene, runs):
+    from shotsim.lining import lining_metrics, lining_plan, lining_values
+
+    dev, lay = default_sim.dev, default_sim.layout
+    h = runs["zigzag-circles-a"][0]
+    d = 0.27
+    plan = lining_plan(dev, lay, [d], centre_m=0.0, reach_m=REACH_M)
+    faces, H_ref, w_ref = _reference_values(default_scene, dev, lay, plan, h, d)
+    H, w = lining_values(plan, h)
+    nf = int(plan.slot_nf[0])
+    win = np.asarray(plan.win_face)[:nf]
+    H, w = np.asarray(H[0, :nf], np.float64), np.asarray(w[0, :nf], np.float64)
+    keep = w > 0
+    order = np.argsort(win[keep])
+    np.testing.assert_array_equal(win[keep][order], faces)
+    np.testing.assert_allclose(w[keep][order], w_ref, atol=2e-5)
+    np.testing.assert_allclose(H[keep][order], H_ref, rtol=1e-4, atol=1e-7)
+    m = lining_metrics(plan, h)
+    n = w_ref.sum()
+    mean = (w_ref * H_ref).sum() / n
+    std = math.sqrt((w_ref * (H_ref - mean) ** 2).sum() / n)
+    np.testing.assert_allclose(float(m["mean_cm"][0]), 100 * mean, rtol=1e-4)
+    np.testing.assert_allclose(float(m["nstd"][0]), std / mean, rtol=2e-4)
+    np.testing.assert_allclose(float(m["max_cm"][0]), 100 * H_ref.max(), rtol=1e-4)
+    np.testing.assert_allclose(float(m["coverage"][0]), (w_ref * (H_ref > 0)).sum() / n, rtol=1e-4)
+
+
+def test_gradients(default_sim, runs):
+    """d lining nstd / d Δy and d mean / d Δy against central differences (a box plan: one traced
+    increment anywhere in [0.3, 0.6] m); Euler identities in h: nstd is scale-free (grad . h = 0), the mean
+    is linear (grad . h = mean); outside the box the metrics are NaN."""
+    import jax
+    import jax.numpy as jnp
+
+    from shotsim.lining import lining_metrics, lining_plan
+
+    dev, lay = default_sim.dev, default_sim.layout
+    h = jnp.asarray(runs["straight-circles-best"][0], jnp.float32)
+    plan = lining_plan(dev, lay, box=(0.3, 0.6), centre_m=0.0, reach_m=REACH_M)
+
+    @jax.jit
+    def f(plan, h, d):
+        m = lining_metrics(plan, h, jnp.reshape(d, (1,)))
+        return jnp.stack([m["nstd"][0], m["mean_cm"][0]])
+
+    jac = jax.jit(jax.jacfwd(f, argnums=2))
+    eps = 2e-3
+    for d in (0.4, 0.55):
+        g = np.asarray(jac(plan, h, jnp.float32(d)))
+        fd = (np.asarray(f(plan, h, jnp.float32(d + eps))) - np.asarray(f(plan, h, jnp.float32(d - eps)))) / (2 * eps)
+        np.testing.assert_allclose(g, fd, rtol=0.05, atol=0.005)
+    gh = jax.jit(jax.grad(lambda h, plan, d: f(plan, h, d)[0]))(h, plan, jnp.float32(0.4))
+    gm = jax.jit(jax.grad(lambda h, plan, d: f(plan, h, d)[1]))(h, plan, jnp.float32(0.4))
+    v = np.asarray(f(plan, h, jnp.float32(0.4)))
+    assert abs(float(jnp.vdot(gh, h))) < 1e-5
+    np.testing.assert_allclose(float(jnp.vdot(gm, h)), v[1], rtol=1e-4)
+    assert np.isnan(np.asarray(f(plan, h, jnp.float32(0.65)))).all()
+
+
+def test_mean_scales_like_inverse_increment(default_sim, runs):
+    """Over the default grid the period mean x Δy is the layer's volume per metre of tunnel: constant."""
+    from shotsim.lining import default_increments, lining_metrics, lining_plan
+
+    dev, lay = default_sim.dev, default_sim.layout
+    h = runs["straight-circles-best"][0]
+    inc = default_increments(1.45)
+    assert len(inc) == 28 and inc[0] == 0.1 and inc[-1] == 1.45
+    m = lining_metrics(lining_plan(dev, lay, inc, centre_m=0.0, reach_m=REACH_M), h)
+    vol = np.asarray(m["mean_cm"]) * inc
+    assert np.abs(vol / vol.mean() - 1).max() < 0.015
+    assert np.isclose(float(m["section_width_m"]), 1.453, atol=0.01)
+
+
+def test_choose_increment():
+    import jax.numpy as jnp
+
+    from shotsim.lining import advance_m_per_min, choose_increment
+
+    inc = jnp.array([[0.1, 0.2, 0.3, 0.4]] * 2)
+    lin = {"increment_m": inc, "section_width_m": jnp.array([0.35, 0.35]),
+           "mean_cm": jnp.array([[10.0, 6.0, 5.2, 4.0], [8.0, 7.0, 6.5, 6.0]]),
+           "nstd": jnp.array([[0.1, 0.2, 0.3, 0.05], [0.1, 0.2, 0.3, 0.05]]),
+           "coverage": jnp.array([[1.0, 1.0, 0.95, 0.8], [1.0, 1.0, 0.85, 1.0]]),
+           "std_cm": jnp.zeros((2, 4)), "max_cm": jnp.zeros((2, 4))}
+    c = choose_increment(lin)
+    # set 0: only 0.3 meets (0.2: mean 6.0 misses by 0.5 cm; 0.4 is wider than the layer)
+    # set 1: none meets; 0.3 misses least (mean by 1.0 cm, coverage by 0.05), 0.4 is not allowed
+    assert np.asarray(c["index"]).tolist() == [2, 2]
+    assert np.asarray(c["meets_goal"]).tolist() == [True, False]
+    np.testing.assert_allclose(np.asarray(c["mean_gap_cm"]), [0.0, 1.0], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(c["coverage_gap"]), [0.0, 0.05], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(c["increment_m"]), [0.3, 0.3])
+    c2 = choose_increment(lin, target_mean_cm=None, min_coverage=None)        # least nstd within the width
+    assert np.asarray(c2["index"]).tolist() == [0, 0]
+    assert np.isclose(advance_m_per_min(0.4, 701.45), 0.4 / 701.45 * 60)
+
+
+def test_plan_errors_and_reach(default_sim, runs):
+    from shotsim.lining import lining_metrics, lining_plan, lining_reach
+
+    dev, lay = default_sim.dev, default_sim.layout
+    assert lining_reach(np.array([-0.7266, -0.2]), np.array([0.7266, 0.31]), 0.0) == pytest.approx(0.8)
+    assert lining_reach(-0.5, 0.3, 0.0) == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="> 0"):
+        lining_plan(dev, lay, [0.0, 0.3])
+    with pytest.raises(ValueError, match="leaves the mesh"):
+        lining_plan(dev, lay, [1.0], centre_m=3.8)
+    h = runs["straight-circles-best"][0]                               # half-width 0.73 m
+    short = lining_metrics(lining_plan(dev, lay, [0.4], centre_m=0.0, reach_m=0.5), h)
+    assert not bool(short["in_reach"])
