@@ -1,7 +1,8 @@
 """Result analysis, pictures and exports (docs/results.md).
 
-    from results import load, select, Goal, build_report
+    from results import load, load_pandas, select, Goal, build_report
     table = load(["runs/t1"])                    # one or several sweep datasets -> pyarrow Table
+    df = load_pandas(["runs/t1"])                # the same rows as a pandas DataFrame, every dtype kept
     row = select(table, Goal())                  # mean 5 ± 0.5 cm, coverage >= 0.9, least nstd
     build_report(["runs/t1"], "report.html")
 
@@ -20,6 +21,8 @@ _EXPORTS = {
     "rank": "analysis", "values": "analysis",
     "scene_for": "analysis", "select": "analysis", "summary": "analysis", "sweep_record": "analysis",
     "trajectory_of": "analysis", "write_params": "analysis",
+    # results.dataset
+    "load_pandas": "dataset", "read_pandas": "dataset", "to_pandas": "dataset",
     # results.plots
     "KINDS": "plots", "plot": "plots", "plot_heightmap": "plots", "plot_params3d": "plots", "plot_profile": "plots",
     "plot_ranked": "plots", "plot_tradeoff": "plots",

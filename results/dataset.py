@@ -7,6 +7,9 @@ A dataset directory DIR holds sweep.json and one folder of Parquet shards per pa
 
 Only complete shards are read: `*.parquet` names that are not temporary (shotsim.atomic.is_temp), so a
 sweep still writing, or one killed mid-write, is read as the rows it has finished.
+
+pandas: `read_pandas` (one part, as `read`) and `load_pandas` (the analysis table of `results.load`: filters and
+the advance-rate column) give a DataFrame through `to_pandas`, which keeps every Parquet type exactly.
 """
 from __future__ import annotations
 
@@ -77,3 +80,30 @@ def read(dirs, part: str = "metrics", *, columns=None, filters=None) -> pa.Table
         table = table.select(list(columns))
     return table
 
+
+
+def to_pandas(table: pa.Table):
+    """A pyarrow Table as a pandas DataFrame with every column's type kept exactly: each column is a
+    `pandas.ArrowDtype` of its Arrow type (double[pyarrow], int32[pyarrow], string[pyarrow], ...), so float32
+    stays float32, an integer column with nulls stays an integer column (<NA>, not float NaN), NaN and null stay
+    apart, and list columns (`heightmap_m`: fixed_size_list<float>[nf]) stay lists (`np.stack(df.heightmap_m
+    .to_numpy())` -> (n, nf) float32). Index: a RangeIndex. `pyarrow.Table.from_pandas(df, preserve_index=False)`
+    gives the table back (same schema and values)."""
+    import pandas as pd
+
+    return table.to_pandas(types_mapper=pd.ArrowDtype)
+
+
+def read_pandas(dirs, part: str = "metrics", *, columns=None, filters=None):
+    """`read(dirs, part, columns=, filters=)` as a pandas DataFrame (`to_pandas`: every dtype kept, list
+    columns intact). Raises DatasetError as `read`."""
+    return to_pandas(read(dirs, part, columns=columns, filters=filters))
+
+
+def load_pandas(dirs, where=()):
+    """`results.load(dirs, where)` as a pandas DataFrame: the metrics rows of one or several datasets plus the
+    `dataset` and `advance_m_per_min` columns, filtered by `where` (conditions as 'speed>=0.3'); every dtype
+    kept (`to_pandas`). Raises DatasetError for a missing or empty dataset or a bad condition."""
+    from results.analysis import load
+
+    return to_pandas(load(dirs, where))

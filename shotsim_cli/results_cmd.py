@@ -17,6 +17,7 @@ import os
 import sys
 
 from shotsim_cli.args import add_goal_arguments, add_subcommands, cell, goal_from_args, section_table
+from shotsim_cli import table_cmd
 
 
 def _size(s: str):
@@ -155,6 +156,8 @@ SUBCOMMANDS = {
     "best": (_add_best, run_best, "print the set closest to a goal under constraints; write it as a params file"),
     "plot": (_add_plot, run_plot, "draw one picture of a dataset as a PNG"),
     "report": (_add_report, run_report, "write a self-contained HTML report of one or several datasets"),
+    "table": (table_cmd.add_arguments, table_cmd.run, "print or export the rows: filtered, sorted, as text, csv, "
+              "json or markdown"),
 }
 
 
