@@ -47,19 +47,13 @@ def test_stl_soup_is_merged(tmp_path, coarse):
 
 def test_missing_empty_and_faceless(tmp_path):
     _raises(tmp_path / "nope.ply", "cannot read")
-    (tmp_path / "e.ply").write_bytes(b"")
-    _raises(tmp_path / "e.ply", "empty")
-    (tmp_path / "e.off").write_text("  \n")
-    _raises(tmp_path / "e.off", "empty")
-    (tmp_path / "z.off").write_text("OFF\n0 0 0\n")
-    _raises(tmp_path / "z.off", "no faces")
-    (tmp_path / "pts.ply").write_text("ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\n"
-                                      "property float y\nproperty float z\nend_header\n0 0 0\n1 1 1\n")
-    _raises(tmp_path / "pts.ply", "no faces")
-    (tmp_path / "x.dxf").write_text("0\n")
-    _raises(tmp_path / "x.dxf", "unsupported")
-    (tmp_path / "bad.ply").write_text("this is not a mesh\n")
-    _raises(tmp_path / "bad.ply", "cannot read")
+    for name, text, needle in (
+            ("e.ply", "", "empty"), ("e.off", "  \n", "empty"), ("z.off", "OFF\n0 0 0\n", "no faces"),
+            ("pts.ply", "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\n"
+                        "property float z\nend_header\n0 0 0\n1 1 1\n", "no faces"),
+            ("x.dxf", "0\n", "unsupported"), ("bad.ply", "this is not a mesh\n", "cannot read")):
+        (tmp_path / name).write_text(text)
+        _raises(tmp_path / name, needle)
 
 
 _CUBE_V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
