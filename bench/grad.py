@@ -45,17 +45,18 @@ def main() -> int:
     if os.path.exists(a.out) and not a.keep:
         shutil.rmtree(a.out)
 
+    from planner.scene_build import default_scene
+    from results import dataset as reader
     from shotsim import Simulator
     from shotsim.objective import ObjectiveSpec
     from sweeps import grad
-    from planner.scene_build import default_scene
 
     spec = ObjectiveSpec(target_mean_m=0.05, mean_slack_m=0.0025, min_coverage=0.9)
     box = grad.make_box("straight-circles", grad.parse_box(a.box or ["radius=0.05:0.8", "z_start=0.1:0.8"]))
     starts, fixed = grad.starts_from_grid(a.grid, "straight-circles", a.starts, spec, 0.005, box)
     cfg = grad.GradConfig(path="straight-circles", box=box, spec=spec, steps=a.steps, optimizer=a.optimizer,
                           learning_rate=a.lr, n_phases=a.phase_samples, tol_m=0.005, fixed=tuple(sorted(fixed.items())))
-    grid_rows = grad.read_metrics(a.grid)
+    grid_rows = reader.read(a.grid).to_pylist()
     grid_best = grad.best_row(a.grid, cfg)
     sim = Simulator(default_scene())
     print(f"{_common.describe_devices()}; grid {a.grid}: {len(grid_rows)} rows")
@@ -88,6 +89,7 @@ def phase_check(sim, cfg, starts, a) -> int:
 
     import numpy as np
 
+    from results import dataset as reader
     from sweeps import grad
 
     K = a.phase_check
@@ -97,7 +99,7 @@ def phase_check(sim, cfg, starts, a) -> int:
         out = os.path.join(a.out, f"phases-{k}")
         s = grad.run_grad(sim, c, starts, out)
         side = grad.done_starts(out)
-        rows = {r["run_id"]: r for r in grad.read_metrics(out)}
+        rows = {r["run_id"]: r for r in reader.read(out).to_pylist()}
         ok = [r for r in side.values() if abs(rows[r["run_id"]]["mean_cm"] - 5) <= 0.5
               and rows[r["run_id"]]["coverage"] >= 0.9] or list(side.values())
         ends = [dataclasses.replace(c.base(), **{n: r["end_" + n] for n in c.names}) for r in ok]

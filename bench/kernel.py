@@ -22,8 +22,9 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from shotsim import Simulator, Trajectory, deposit_dense, reference, stack_arrays  # noqa: E402
-from shotsim.simulate import simulate_batch, simulate_one, simulate_sharded  # noqa: E402
+from shotsim import Simulator, Trajectory, deposit_dense, reference  # noqa: E402
+from shotsim.batching import padded  # noqa: E402
+from shotsim.simulate import simulate_one  # noqa: E402
 
 
 def table1_sample(n: int, seed: int) -> list[Trajectory]:
@@ -83,31 +84,26 @@ def main(argv=None) -> int:
 
     # JAX culled, one set: the whole path
     n_one = int(out.n_steps)
-    run_one = lambda: simulate_one(sim.dev, one.arrays(), lay=sim.layout, path=one.path,
-                                   points_per_circle=16, n_vertices=shapes.n_vertices, n_steps=shapes.n_steps)
+    spec = sim.spec(one, n_vertices=shapes.n_vertices, n_steps=shapes.n_steps)
+    run_one = lambda: simulate_one(sim.dev, one.arrays(), spec)
     rows.append(("jax culled (1 set, whole path)", n_one, n_one / best_of(run_one, args.repeats)))
 
-    # JAX culled, a batch of Table 1 sets (steps of all sets concatenated)
+    # JAX culled, a batch of Table 1 sets (steps of all sets concatenated), through Simulator.run_many as the
+    # sweep engine calls it (sizes given, heightmaps left on the device)
     trajs = table1_sample(args.batch, args.seed)
-    nv, total = sim.batch_shapes(trajs)
-    arrays = stack_arrays(trajs)
-    run_batch = lambda: simulate_batch(sim.dev, arrays, lay=sim.layout, path="straight-circles",
-                                       points_per_circle=16, n_vertices=nv, n_total=total)
+    sizes = sim.measure(trajs)
+    total = padded(sum(s.n_steps_real for s in sizes))
+    run_batch = lambda: sim.run_many(trajs, shapes=sizes, n_devices=1, heightmaps=False)
     t0 = time.perf_counter()
-    _, _, n_real, _ = jax.block_until_ready(run_batch())
+    n_batch = int(np.sum(run_batch().steps))
     compile_s = time.perf_counter() - t0
-    n_batch = int(np.sum(np.asarray(n_real)))
     batch_s = best_of(run_batch, args.repeats)
     rows.append((f"jax culled (batch of {args.batch}, 1 device)", n_batch, n_batch / batch_s))
 
     # the same batch sharded over every local device (what sweeps run)
     n_dev = jax.local_device_count()
-    order, nv_s, total_s = sim.plan_shards(trajs, n_dev)
-    arrays_s = stack_arrays([trajs[i] for i in order])
-    run_sharded = lambda: simulate_sharded(sim.dev, arrays_s, lay=sim.layout, path="straight-circles",
-                                           points_per_circle=16, n_vertices=nv_s, n_total=total_s,
-                                           n_devices=n_dev)
-    jax.block_until_ready(run_sharded())
+    run_sharded = lambda: sim.run_many(trajs, shapes=sizes, heightmaps=False)
+    run_sharded()
     sharded_s = best_of(run_sharded, args.repeats)
     batch_sps = n_batch / sharded_s
     rows.append((f"jax culled (batch of {args.batch}, {n_dev} devices)", n_batch, batch_sps))

@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from shotsim.batching import padded
 from shotsim.flow import interval_volume
 from shotsim.kernel import deposit
 from shotsim.metrics import section_metrics
@@ -95,8 +96,6 @@ def _deposit_metrics(dev, tcp, axis, vol, *, lay):
 def deposit_steps(sim, steps: ExecutedSteps):
     """Deposit steps on a shotsim.Simulator's scene. Returns (heightmap (nf,) m mesh order, metrics dict of
     floats: SPEC §11 names plus projection_time_s, steps, mean/min/max TCP speed while spraying)."""
-    from shotsim.simulate import padded
-
     m = steps.tcp.shape[0]
     size = padded(m)
     pad = size - m

@@ -33,8 +33,10 @@ def flow_integral(t, *, period, duty, flow_high, phase=0.0):
 
 
 def step_volumes(n_steps: int, *, dt, period, duty, flow_high, phase=0.0):
-    """(n_steps,) m^3 sprayed in steps i = 1..n_steps: V_i = F(i dt) - F((i-1) dt)."""
+    """(n_steps,) m^3 sprayed in steps i = 1..n_steps: V_i = F(i dt) - F((i-1) dt); (n_steps, K) for
+    phases (K,) (one column per pump phase)."""
     t = jnp.arange(n_steps + 1, dtype=jnp.result_type(float)) * dt
+    t = t.reshape((-1,) + (1,) * jnp.ndim(phase))
     return interval_volume(t[:-1], t[1:], period=period, duty=duty, flow_high=flow_high, phase=phase)
 
 

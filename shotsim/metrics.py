@@ -21,13 +21,13 @@ def section_bounds(h, face_y):
 
 
 def section_metrics(h, face_y, face_z, ground_z):
-    """h (nf,) m with face centroid y, z (nf,) -> flat dict of scalars under SPEC §11 names (cm),
-    plus y_lo, y_hi, section_width_m."""
+    """h (nf,) m with face centroid y, z (nf,) -> flat dict of scalars under SPEC §11 names (the Parquet
+    columns): the five metrics per part (cm), section_y_lo_m, section_y_hi_m, section_width_m."""
     y_lo, y_hi = section_bounds(h, face_y)
     mid = 0.5 * (y_lo + y_hi)
     width = y_hi - y_lo
     above = face_z > ground_z + GROUND_TOL_M
-    out = {"y_lo": y_lo, "y_hi": y_hi, "section_width_m": width}
+    out = {"section_y_lo_m": y_lo, "section_y_hi_m": y_hi, "section_width_m": width}
     for _, suffix, frac in PARTS:
         m = above & (jnp.abs(face_y - mid) <= 0.5 * frac * width + 1e-6)
         n = jnp.sum(m)

@@ -15,8 +15,10 @@ sizes are static. The only non-smooth places are the appearance of one more step
 of the path (a jump of one step's deposit) and the kinks of clipped model terms.
 
 Pump phases: the deposit is linear in the step volume, so K pump phases share one pass over the path (the
-geometry of each step is computed once and scattered with K volumes). `n_phases = K` evaluates phases
-phase + k period / K, k = 0..K-1 (k = 0 is the trajectory's own phase).
+geometry of each step is computed once and scattered with K volumes, `kernel.deposit_steps`).
+`SimSpec.n_phases = K` evaluates phases phase + k period / K, k = 0..K-1 (k = 0 is the trajectory's own).
+The smooth and the exact objective differ only in `face_increments`' smooth_cm and `path_vertices`'
+smooth_end (with the fractional last step).
 """
 from __future__ import annotations
 
@@ -26,12 +28,13 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from shotsim.flow import interval_volume
-from shotsim.geometry import atan2_nonneg, chart_coords, safe_norm, safe_sqrt
-from shotsim.kernel import _chunked, candidate_slots, default_chunk, face_increments
+from shotsim.batching import padded
+from shotsim.geometry import safe_sqrt
+from shotsim.kernel import deposit_steps
 from shotsim.metrics import section_metrics
 from shotsim.model import GROUND_TOL_M
-from shotsim.paths import path_vertices, resample
+from shotsim.params import SimSpec
+from shotsim.simulate import trajectory_steps
 
 # Half-width (m) of the deposit beyond the aim point on a perpendicular wall: 1.5 m tan(8.88 deg).
 FOOTPRINT_M = 0.234
@@ -82,8 +85,6 @@ END_MARGIN_STEPS = 16     # room for the steps of the fractional end (path_verti
 def objective_sizes(shapes) -> tuple[int, int]:
     """(n_vertices, n_steps) for `objective` from `Simulator.measure` shapes of the sets it will see: the
     exact sizes plus room for the continuous end (one more vertex, a few more steps)."""
-    from shotsim.simulate import padded
-
     nv = max(s.n_vertices for s in shapes)
     ns = max(max(s.n_steps for s in shapes), padded(max(s.n_steps_real for s in shapes) + END_MARGIN_STEPS))
     return nv, ns
@@ -122,121 +123,38 @@ def objective_value(stats: dict, spec: ObjectiveSpec):
     return stats["nstd"] + spec.w_mean * dev_mean ** 2 + spec.w_cov * short ** 2
 
 
-def phase_volumes(n_steps: int, traj, n_phases: int):
-    """(n_steps, n_phases) m^3: step volumes at phases phase + k period / n_phases."""
-    t = jnp.arange(n_steps + 1, dtype=jnp.result_type(traj.dt)) * traj.dt
-    ph = traj.phase + traj.period * jnp.arange(n_phases, dtype=t.dtype) / n_phases
-    return interval_volume(t[:-1, None], t[1:, None], period=traj.period, duty=traj.duty,
-                           flow_high=traj.flow_high, phase=ph[None, :])
-
-
-def smooth_face_increments(faces, nozzle, axis, volume, model, smooth_cm: float):
-    """`shotsim.kernel.face_increments` with the clip max(thickness, 0) replaced by the softplus
-    w ln(1 + exp(thickness / w)) (w = smooth_cm); smooth_cm = 0 is the exact kernel."""
-    if smooth_cm <= 0:
-        return face_increments(faces, nozzle, axis, volume, model)
-    f = [faces[:, i] for i in range(16)]
-    d = jnp.stack([f[9] - nozzle[0], f[10] - nozzle[1], f[11] - nozzle[2]], axis=-1)
-    along = d @ axis
-    alpha = jnp.degrees(atan2_nonneg(safe_norm(jnp.cross(d, axis)), along))
-    d_out = -(d[:, 0] * f[12] + d[:, 1] * f[13] + d[:, 2] * f[14])
-    beta = atan2_nonneg(safe_sqrt(jnp.sum(d * d, axis=-1) - d_out * d_out), d_out)
-    nz = nozzle @ axis
-    c = [f[3 * i] * axis[0] + f[3 * i + 1] * axis[1] + f[3 * i + 2] * axis[2] - nz for i in range(3)]
-    ahead = (c[0] > 1e-6) & (c[1] > 1e-6) & (c[2] > 1e-6) & (d_out > 0)
-    h = model.nozzle_distance
-    ratio = h * h * d_out / jnp.where(ahead, c[0] * c[1] * c[2], 1.0)
-    rebound = jnp.clip(model.rebound_beta * (beta / (0.5 * jnp.pi)) ** 2 + f[15], 0.0, 1.0)
-    c3, c2, c1, c0 = model.thickness_coeffs
-    poly = ((c3 * alpha + c2) * alpha + c1) * alpha + c0
-    thick = smooth_cm * jax.nn.softplus(poly / smooth_cm)
-    dh = ratio * (0.01 * thick) * (1.0 - rebound) * (volume / model.reference_volume_m3)
-    return jnp.where(ahead, dh, 0.0)
-
-
-def deposit_phases(dev, lay, tcp, axis, volumes, *, chunk: int | None = None, smooth_cm: float = 0.0):
-    """Heightmaps (K, nf) m, sorted face order, from steps tcp (T, 3), axis (T, 3) and volumes (T, K) m^3.
-
-    The same culled gather as `shotsim.kernel.deposit`, as a scan over chunks with each chunk
-    rematerialised under reverse mode (memory O(chunk x slots), not O(T x slots))."""
-    chunk = chunk or default_chunk()
-    K = volumes.shape[1]
-    pad = -(-tcp.shape[0] // chunk) * chunk - tcp.shape[0]
-    (p, a, _), vols = _chunked(chunk, tcp, axis, volumes[:, 0]), jnp.pad(volumes, ((0, pad), (0, 0)))
-    vols = vols.reshape(-1, chunk, K)
-    nf = lay.n_faces
-    unit = lay.model.reference_volume_m3      # increments are linear in the volume: compute at V_R once
-
-    @jax.checkpoint
-    def body(h, x):
-        pp, aa, vv = x
-
-        def one(p_, a_):
-            theta, y = chart_coords(dev, lay, p_)
-            idx, ok = candidate_slots(dev, lay, theta, y)
-            dh = smooth_face_increments(dev.faces[idx], p_ - lay.model.nozzle_distance * a_, a_, unit, lay.model,
-                                        smooth_cm)
-            return idx, jnp.where(ok, dh, 0.0)
-
-        idx, dh = jax.vmap(one)(pp, aa)                                   # (chunk, S)
-        inc = dh[None, :, :] * (vv.T / unit)[:, :, None]                  # (K, chunk, S)
-        flat = (jnp.arange(K)[:, None, None] * nf + idx[None]).reshape(-1)
-        return h.at[flat].add(inc.reshape(-1), mode="drop"), None
-
-    h, _ = jax.lax.scan(body, jnp.zeros(K * nf, jnp.result_type(tcp.dtype, volumes.dtype)), (p, a, vols))
-    return h.reshape(K, nf)
-
-
-def simulate_phases(dev, traj, *, lay, path: str, points_per_circle: int, n_vertices: int, n_steps: int,
-                    n_phases: int = 1, chunk: int | None = None, smooth_cm: float = 0.0, smooth_end: bool = False):
-    """One parameter set (TrajArrays of scalars) over n_phases pump phases.
+def simulate_phases(dev, traj, spec: SimSpec, *, chunk: int | None = None, smooth_cm: float = 0.0,
+                    smooth_end: bool = False):
+    """One parameter set (TrajArrays of scalars) over spec.n_phases pump phases (`trajectory_steps`, with
+    smooth_end); each chunk of steps is recomputed under reverse mode (memory O(chunk x slots)).
 
     Returns (heightmaps (K, nf) m sorted order, n_real () int real steps, length () m path length,
-    on_wall () chart validity). n_vertices, n_steps: padded sizes (`Simulator.measure`); a path longer than
-    them is cut, so size them for every value the parameters may take.
-
-    smooth_end (the objective): the path ends continuously (`path_vertices(..., smooth_end=True)`) and the step after the
-    last whole step gets the fraction (L - T ds) / ds of its volume, so the sprayed volume is L / ds steps'
-    worth, continuous in the speed and the path length; otherwise (the exact kernel) T = floor(L / ds)
-    whole steps. The count of whole steps is what dominates d mean / d speed: without this the gradient
-    sees only the steps sliding along the path."""
-    pv = path_vertices(dev, lay, traj, path=path, points_per_circle=points_per_circle, n_vertices=n_vertices,
-                       smooth_end=smooth_end)
-    ds = traj.speed * traj.dt
-    st = resample(pv.points, pv.axes, ds, n_steps)
-    if smooth_end:
-        i = jnp.arange(1, n_steps + 1, dtype=jnp.result_type(ds))
-        weight = jnp.clip((pv.length - i * ds) / ds + 1.0, 0.0, 1.0)
-    else:
-        weight = st.valid.astype(jnp.result_type(ds))
-    vols = weight[:, None] * phase_volumes(n_steps, traj, n_phases)
-    h = deposit_phases(dev, lay, st.tcp, st.axis, vols, chunk=chunk, smooth_cm=smooth_cm)
-    return h, jnp.floor(pv.length / ds).astype(jnp.int32), pv.length, pv.on_wall
+    on_wall () chart validity). spec.n_vertices, n_steps: padded sizes (`Simulator.measure`); a path longer
+    than them is cut, so size them for every value the parameters may take. smooth_cm: see
+    kernel.thickness_cm."""
+    pv, st, vols, n_real = trajectory_steps(dev, traj, spec, smooth_end=smooth_end)
+    h = deposit_steps(dev, spec.lay, st.tcp, st.axis, vols, chunk=chunk, smooth_cm=smooth_cm, remat=True)[0]
+    return h, n_real, pv.length, pv.on_wall
 
 
-def objective(dev, traj, *, lay, path: str, points_per_circle: int, n_vertices: int, n_steps: int,
-              spec: ObjectiveSpec, n_phases: int = 1, chunk: int | None = None):
-    """(J () mean over the pump phases, aux dict of () values: objective, nstd, mean_m, std_m, coverage
-    (means over phases), nstd_max (worst phase), steps). Differentiable in traj (TrajArrays)."""
-    h, n_real, _, _ = simulate_phases(dev, traj, lay=lay, path=path, points_per_circle=points_per_circle,
-                                      n_vertices=n_vertices, n_steps=n_steps, n_phases=n_phases, chunk=chunk,
-                                      smooth_cm=spec.thickness_smooth_cm, smooth_end=True)
-    y_lo, y_hi = section_window(traj, path=path, footprint_m=spec.footprint_m)
-    st = soft_stats(h, dev.face_y, dev.face_z, lay.ground_z, y_lo, y_hi, spec)
-    J = objective_value(st, spec)
+def objective(dev, traj, spec: SimSpec, ospec: ObjectiveSpec, *, chunk: int | None = None):
+    """(J () mean over the spec.n_phases pump phases, aux dict of () values: objective, nstd, mean_m, std_m,
+    coverage (means over phases), nstd_max (worst phase), steps). Differentiable in traj (TrajArrays)."""
+    h, n_real, _, _ = simulate_phases(dev, traj, spec, chunk=chunk, smooth_cm=ospec.thickness_smooth_cm,
+                                      smooth_end=True)
+    y_lo, y_hi = section_window(traj, path=spec.path, footprint_m=ospec.footprint_m)
+    st = soft_stats(h, dev.face_y, dev.face_z, spec.lay.ground_z, y_lo, y_hi, ospec)
+    J = objective_value(st, ospec)
     aux = {k: jnp.mean(v) for k, v in st.items()}
     aux.update(objective=jnp.mean(J), nstd_max=jnp.max(st["nstd"]), steps=n_real)
     return jnp.mean(J), aux
 
 
-@functools.partial(jax.jit, static_argnames=("lay", "path", "points_per_circle", "n_vertices", "n_steps",
-                                             "n_phases"))
-def phase_metrics(dev, trajs, *, lay, path: str, points_per_circle: int, n_vertices: int, n_steps: int,
-                  n_phases: int):
-    """Exact section metrics (shotsim.metrics) of a batch (TrajArrays of (B,)) over n_phases pump phases:
-    dict name -> (B, K). Phase 0 is each set's own phase, so [:, 0] equals its single-phase metrics."""
+@functools.partial(jax.jit, static_argnames=("spec",))
+def phase_metrics(dev, trajs, spec: SimSpec):
+    """Exact section metrics (shotsim.metrics) of a batch (TrajArrays of (B,)) over spec.n_phases pump
+    phases: dict name -> (B, K). Phase 0 is each set's own phase, so [:, 0] equals its single-phase metrics."""
     def one(t):
-        h, _, _, _ = simulate_phases(dev, t, lay=lay, path=path, points_per_circle=points_per_circle,
-                                     n_vertices=n_vertices, n_steps=n_steps, n_phases=n_phases)
-        return jax.vmap(lambda hk: section_metrics(hk, dev.face_y, dev.face_z, lay.ground_z))(h)
+        h, _, _, _ = simulate_phases(dev, t, spec)
+        return jax.vmap(lambda hk: section_metrics(hk, dev.face_y, dev.face_z, spec.lay.ground_z))(h)
     return jax.vmap(one)(trajs)

@@ -1,13 +1,18 @@
 """The trajectory parameter object: one name per quantity for CLI flags, JSON keys and Parquet columns
 (SPEC §11). `Trajectory` is the host-side record; `TrajArrays` is its traced form (one float array per
-continuous parameter, scalar for one set or (B,) for a batch)."""
+continuous parameter, scalar for one set or (B,) for a batch); `SimSpec` is the static half beside it
+(the discrete choices and padded sizes: the MuJoCo MJX Model / Data split)."""
 from __future__ import annotations
 
 import dataclasses
 import math
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
+import jax
 import numpy as np
+
+if TYPE_CHECKING:
+    from shotsim.device import Layout
 
 PATH_TYPES = ("straight", "straight-circles", "zigzag", "zigzag-circles")
 
@@ -122,20 +127,41 @@ def _positive(t, *names):
 
 
 class TrajArrays(NamedTuple):
-    """Traced continuous parameters; each field is a float32 array of shape () or (B,)."""
+    """Traced continuous parameters (units as Trajectory); each field is a float array of shape () for one
+    set or (B,) for a batch (numpy float32 on the host, a tracer inside jit)."""
 
-    speed: object
-    radius: object
-    frequency: object
-    h_dist: object
-    v_dist: object
-    y0: object
-    z_start: object
-    dt: object
-    period: object
-    duty: object
-    flow_high: object
-    phase: object
+    speed: jax.Array
+    radius: jax.Array
+    frequency: jax.Array
+    h_dist: jax.Array
+    v_dist: jax.Array
+    y0: jax.Array
+    z_start: jax.Array
+    dt: jax.Array
+    period: jax.Array
+    duty: jax.Array
+    flow_high: jax.Array
+    phase: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class SimSpec:
+    """The static (hashable) half of a simulation: the one static argument of every jitted entry point,
+    beside the traced TrajArrays. Equal specs share a compilation.
+
+    lay: the prepared scene's device.Layout (with its SprayModel). path: one of PATH_TYPES.
+    points_per_circle: polygon points per circle. n_vertices: padded polygon size. n_steps: padded steps of
+    one set (single-set kernels). n_total: padded real steps per device of a flat batch. n_devices: local
+    devices a batch is sharded over. n_phases: pump phases evaluated (objective, phase metrics)."""
+
+    lay: "Layout"
+    path: str
+    points_per_circle: int
+    n_vertices: int
+    n_steps: int = 0
+    n_total: int = 0
+    n_devices: int = 1
+    n_phases: int = 1
 
 
 CONTINUOUS = TrajArrays._fields

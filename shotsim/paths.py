@@ -77,11 +77,17 @@ def zigzag_uw(s, U, h, v):
     return u, w
 
 
-def underlying_extent(U, h, v, zigzag: bool):
-    """Unrolled length S of the underlying path."""
-    if not zigzag:
-        return U
-    return jnp.ceil(U / v - 1e-6) * h + U
+def underlying(dev, lay, traj, zigzag: bool):
+    """The extent of a set's underlying path at its section (traj: TrajArrays of scalars): (s_tab (n_t,)
+    the section's arc-length table (cross_section), s_start m arc at the start point, U m unrolled section
+    length, h, v m zigzag run and riser (0 and U for a straight path), S m unrolled underlying length:
+    ceil(U / v) h + U for a zigzag, U otherwise)."""
+    _, s_tab, s_start, s_end = cross_section(dev, lay, traj.y0, lay.ground_z + traj.z_start)
+    U = s_end - s_start
+    h = traj.h_dist if zigzag else jnp.zeros_like(U)
+    v = traj.v_dist if zigzag else U
+    S = jnp.ceil(U / v - 1e-6) * h + U if zigzag else U
+    return s_tab, s_start, U, h, v, S
 
 
 def _carry_frames(z_axes, g0):
@@ -93,22 +99,17 @@ def _carry_frames(z_axes, g0):
     return xs
 
 
-def path_vertices(dev, lay, traj, *, path: str, points_per_circle: int, n_vertices: int,
-                  smooth_end: bool = False) -> PathVertices:
-    """Polygon vertices of one trajectory (traj: TrajArrays of scalars).
+def path_vertices(dev, traj, spec, *, smooth_end: bool = False) -> PathVertices:
+    """Polygon vertices of one trajectory (traj: TrajArrays of scalars; spec: params.SimSpec, its lay, path,
+    points_per_circle and n_vertices).
 
     smooth_end (static; the differentiable objective): a circle path stops at the last whole circle point
     k = floor(S lambda N), so its length is a staircase in lambda and S; with smooth_end one more vertex sits at
     the fractional k = S lambda N (the end of the underlying path). Paths without circles end at S anyway."""
-    zigzag = path.startswith("zigzag")
-    circles = path.endswith("-circles")
-    _, s_tab, s_start, s_end = cross_section(dev, lay, traj.y0, lay.ground_z + traj.z_start)
+    lay, circles, points_per_circle = spec.lay, spec.path.endswith("-circles"), spec.points_per_circle
+    s_tab, s_start, U, h, v, S = underlying(dev, lay, traj, spec.path.startswith("zigzag"))
     theta_tab = lay.chart_theta0 + lay.chart_dtheta * jnp.arange(lay.chart_shape[0], dtype=jnp.float32)
-    U = s_end - s_start
-    h = traj.h_dist if zigzag else jnp.zeros_like(U)
-    v = traj.v_dist if zigzag else U
-    S = underlying_extent(U, h, v, zigzag)
-    k = jnp.arange(n_vertices, dtype=jnp.float32)
+    k = jnp.arange(spec.n_vertices, dtype=jnp.float32)
     if circles:
         per_m = traj.frequency * points_per_circle
         if smooth_end:
@@ -153,16 +154,41 @@ class Steps(NamedTuple):
     valid: jax.Array
 
 
-def resample(points, axes, ds, n_steps: int) -> Steps:
-    """Arc-length resampling of a polygon (K, 3) with per-vertex axes (K, 3) into n_steps steps."""
-    seg = safe_norm(points[1:] - points[:-1])
-    L = jnp.concatenate([jnp.zeros(1, points.dtype), jnp.cumsum(seg)])
-    s = jnp.arange(1, n_steps + 1, dtype=points.dtype) * ds
-    valid = s <= L[-1]
-    idx = jnp.clip(jnp.searchsorted(L, s, side="left"), 1, points.shape[0] - 1)
-    L0, L1 = L[idx - 1], L[idx]
+def arc_lengths(points):
+    """(..., K) cumulative length (m) along polygons (..., K, 3), 0 at the first vertex."""
+    seg = safe_norm(points[..., 1:, :] - points[..., :-1, :])
+    return jnp.concatenate([jnp.zeros(seg.shape[:-1] + (1,), seg.dtype), jnp.cumsum(seg, axis=-1)], axis=-1)
+
+
+def polygon_at(L, points, axes, s, which=None):
+    """Linear interpolation along a polygon at arc lengths s (Q,) m: L (K,) cumulative lengths (arc_lengths)
+    of points (K, 3) with per-vertex axes (K, 3); or along polygons L (B, K), points, axes (B, K, 3) with
+    query q on polygon which[q] (Q,) int. Returns tcp (Q, 3) and unit axis (Q, 3); past a polygon's end
+    its last vertex."""
+    K = L.shape[-1]
+    if which is None:
+        at = lambda i: i
+    else:                                                      # flat views: polygon b starts at b * K
+        L, points, axes = L.reshape(-1), points.reshape(-1, 3), axes.reshape(-1, 3)
+        at = lambda i: which * K + i
+    lo = jnp.zeros(s.shape, jnp.int32)
+    hi = jnp.full(s.shape, K - 1, jnp.int32)
+    for _ in range(max(int(np.ceil(np.log2(K))), 1) + 1):     # first index with L[which, idx] >= s
+        mid = (lo + hi) // 2
+        go = L[at(mid)] < s
+        lo = jnp.where(go, mid + 1, lo)
+        hi = jnp.where(go, hi, mid)
+    i = jnp.clip(lo, 1, K - 1)
+    L0, L1 = L[at(i - 1)], L[at(i)]
     den = L1 - L0
     t = jnp.clip((s - L0) / jnp.where(den > 0, den, 1.0), 0.0, 1.0)[:, None]
-    tcp = points[idx - 1] * (1 - t) + points[idx] * t
-    axis = normalize(axes[idx - 1] * (1 - t) + axes[idx] * t)
-    return Steps(tcp, axis, valid)
+    lerp = lambda v: v[at(i - 1)] * (1 - t) + v[at(i)] * t
+    return lerp(points), normalize(lerp(axes))
+
+
+def resample(points, axes, ds, n_steps: int) -> Steps:
+    """Arc-length resampling of a polygon (K, 3) with per-vertex axes (K, 3) into n_steps steps."""
+    L = arc_lengths(points)
+    s = jnp.arange(1, n_steps + 1, dtype=points.dtype) * ds
+    tcp, axis = polygon_at(L, points, axes, s)
+    return Steps(tcp, axis, s <= L[-1])

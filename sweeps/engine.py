@@ -2,11 +2,11 @@
 each batch as a Parquet shard (sweeps.dataset), skip what DIR already holds.
 
 Batching (SPEC §7): step counts differ ~100x across a grid. The kernel concatenates the steps of all sets
-of a batch (shotsim.simulate_sharded) and loops only over the chunks that hold real steps, so padding costs
-memory, not time. Sets are taken longest first into batches capped both in set count (`batch_size`, the
-memory cap: one heightmap per set) and in real steps per device (`step_budget`); every batch has the same
-static shapes (batch_size sets, the grid's largest polygon, step_budget steps per device), so a sweep
-compiles once; short batches are filled with zero-step sets.
+of a batch (`Simulator.run_many`) and loops only over the chunks that hold real steps, so padding costs
+memory, not time. Sets are taken longest first into batches (`shotsim.batching.plan_batches`) capped both
+in set count (`batch_size`, the memory cap: one heightmap per set) and in real steps per device
+(`step_budget`); every batch gets the same fixed sizes (batch_size sets, the grid's largest polygon,
+step_budget steps per device), so a sweep compiles once; short batches are filled with zero-step sets.
 """
 from __future__ import annotations
 
@@ -18,11 +18,10 @@ import os
 import time
 
 import jax
-import numpy as np
 
 import shotsim
-from shotsim import Simulator, Trajectory, stack_arrays
-from shotsim.simulate import balance, padded, positions, simulate_sharded
+from shotsim import Simulator
+from shotsim.batching import padded, plan_batches
 from sweeps import dataset
 
 STEP_BUDGET = 1 << 18          # real steps per device per batch (at least the longest set)
@@ -68,25 +67,6 @@ def locked(out_dir: str):
         fh.close()
 
 
-def plan_batches(steps, *, max_sets: int, max_steps: int) -> list[list[int]]:
-    """Indices grouped longest first: a batch closes at max_sets sets or before exceeding max_steps."""
-    batches, cur, cur_steps = [], [], 0
-    for i in sorted(range(len(steps)), key=lambda i: -steps[i]):
-        if cur and (len(cur) == max_sets or cur_steps + steps[i] > max_steps):
-            batches.append(cur)
-            cur, cur_steps = [], 0
-        cur.append(i)
-        cur_steps += steps[i]
-    if cur:
-        batches.append(cur)
-    return batches
-
-
-def _zero_step(t: Trajectory) -> Trajectory:
-    """A filler set whose path takes no step (ds longer than any path)."""
-    return dataclasses.replace(t, speed=1e9)
-
-
 def run_sets(sim: Simulator, trajs, ids, out_dir: str, *, prov: dict, batch_size: int = BATCH_SIZE,
              step_budget: int = STEP_BUDGET, keep_heightmaps: bool = False, n_devices: int | None = None,
              on_batch=None, shapes=None, min_vertices: dict | None = None) -> int:
@@ -95,45 +75,41 @@ def run_sets(sim: Simulator, trajs, ids, out_dir: str, *, prov: dict, batch_size
     min_vertices: {points_per_circle: polygon size} at least (a Ray chunk gets the whole grid's, so every
     chunk shares one compilation). Returns the number of real steps simulated."""
     n_dev = n_devices or jax.local_device_count()
+    shapes = shapes if shapes is not None else measure(sim, trajs)
     total_steps = 0
-    by_ppc: dict[int, list[int]] = {}
-    for i, t in enumerate(trajs):
-        by_ppc.setdefault(int(t.points_per_circle), []).append(i)
-    for ppc, members in sorted(by_ppc.items()):
+    for ppc, members in sorted(by_points_per_circle(trajs).items()):
         group = [trajs[i] for i in members]
-        group_shapes = [shapes[i] for i in members] if shapes is not None else sim.measure(group)
+        group_shapes = [shapes[i] for i in members]
         steps = [s.n_steps_real for s in group_shapes]
         nv = max([s.n_vertices for s in group_shapes] + [(min_vertices or {}).get(ppc, 0)])
         per = max(1, -(-max(batch_size, n_dev) // n_dev))
         budget = max(step_budget, padded(max(steps)))
         for batch in plan_batches(steps, max_sets=per * n_dev, max_steps=budget * n_dev):
             t0 = time.perf_counter()
-            sets = [group[i] for i in batch] + [_zero_step(group[batch[0]])]
-            order, load = balance([steps[i] for i in batch], n_dev, per, filler=len(batch), filler_steps=0)
-            n_total = budget if load <= budget else padded(load)
-            h, metrics, n_real, _ = simulate_sharded(
-                sim.dev, stack_arrays([sets[i] for i in order]), lay=sim.layout, path=group[0].path,
-                points_per_circle=ppc, n_vertices=nv, n_total=n_total, n_devices=n_dev)
-            pos = positions(order, len(batch))
-            m = {k: np.asarray(v)[pos] for k, v in metrics.items()}
-            n_real = np.asarray(n_real)[pos]
-            hm = sim.to_mesh_order(np.asarray(h)[pos]) if keep_heightmaps else None
+            out = sim.run_many([group[i] for i in batch], shapes=[group_shapes[i] for i in batch], n_vertices=nv,
+                               n_total=budget, per_device=per, n_devices=n_dev, heightmaps=keep_heightmaps)
+            hm = sim.to_mesh_order(out.heightmaps) if keep_heightmaps else None
             wall = time.perf_counter() - t0
-            dataset.write_batch(out_dir, [group[i] for i in batch], [ids[members[i]] for i in batch], m, n_real,
-                                provenance={**prov, "batch_wall_s": wall}, heightmaps=hm)
-            total_steps += int(n_real.sum())
+            dataset.write_batch(out_dir, [group[i] for i in batch], [ids[members[i]] for i in batch], out.metrics,
+                                out.steps, provenance={**prov, "batch_wall_s": wall}, heightmaps=hm)
+            total_steps += int(out.steps.sum())
             if on_batch:
-                on_batch(len(batch), int(n_real.sum()), wall)
+                on_batch(len(batch), int(out.steps.sum()), wall)
     return total_steps
 
 
-def _measure(sim, trajs):
-    """Simulator.measure per points_per_circle group, in the order of trajs."""
-    out = [None] * len(trajs)
+def by_points_per_circle(trajs) -> dict[int, list[int]]:
+    """{points_per_circle: indices into trajs}: the groups that batch apart (one compilation each)."""
     groups: dict[int, list[int]] = {}
     for i, t in enumerate(trajs):
         groups.setdefault(int(t.points_per_circle), []).append(i)
-    for members in groups.values():
+    return groups
+
+
+def measure(sim: Simulator, trajs) -> list:
+    """Simulator.measure per points_per_circle group, in the order of trajs."""
+    out = [None] * len(trajs)
+    for members in by_points_per_circle(trajs).values():
         for i, s in zip(members, sim.measure([trajs[i] for i in members])):
             out[i] = s
     return out
@@ -158,7 +134,7 @@ def run_grid(sim: Simulator, defn: dict, out_dir: str, *, keep_heightmaps: bool 
     dataset.check_dir(out_dir, record)           # before anything is written
     done = dataset.done_run_ids(out_dir)
     todo = [i for i, r in enumerate(ids) if r not in done]
-    shapes = _measure(sim, [trajs[i] for i in todo])   # a path off the wall fails here, DIR untouched
+    shapes = measure(sim, [trajs[i] for i in todo])    # a path off the wall fails here, DIR untouched
     with locked(out_dir):
         dataset.prepare_dir(out_dir, record, keep_heightmaps=keep_heightmaps)
         done = dataset.done_run_ids(out_dir)         # again under the lock

@@ -28,8 +28,9 @@ import time
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
+from results import analysis
+from results import dataset as reader
 from shotsim import Trajectory
 from shotsim.objective import ObjectiveSpec
 from shotsim.params import ParamError
@@ -69,8 +70,18 @@ class GradConfig:
     def names(self):
         return tuple(b[0] for b in self.box)
 
+    def goal(self, tol_m: float | None = None) -> analysis.Goal:
+        """The constraints as a results.analysis.Goal: mean within tol (default tol_m) of the objective's
+        target, coverage >= its minimum, least nstd."""
+        return goal_of(self.spec, self.tol_m if tol_m is None else tol_m)
+
     def base(self) -> Trajectory:
         return Trajectory(path=self.path, **dict(self.fixed))
+
+
+def goal_of(spec: ObjectiveSpec, tol_m: float) -> analysis.Goal:
+    """The Goal of an objective's constraints (target mean +- tol_m, its min coverage; least nstd)."""
+    return analysis.Goal(target_mean_cm=spec.target_mean_m * 100, tol_cm=tol_m * 100, min_coverage=spec.min_coverage)
 
 
 def make_box(path: str, overrides: dict | None = None) -> tuple:
@@ -110,34 +121,28 @@ def random_starts(box, n: int, seed: int = 0) -> np.ndarray:
 
 
 def starts_from_grid(grid_dir: str, path: str, n: int, spec: ObjectiveSpec, tol_m: float, box):
-    """The best n rows of a grid dataset of the same path type: rows meeting the constraints (mean within
-    tol of the target, coverage >= min) by nstd first, then the rest by the objective's penalties.
-    Returns ((n, d) start points in the box, fixed: {name: value} of the best row's other parameters).
-    Raises GradError if DIR holds no compatible dataset."""
-    mdir = os.path.join(grid_dir, "metrics")
-    files = sorted(f for f in os.listdir(mdir) if f.endswith(".parquet") and not f.startswith(dataset.TMP_MARK)) \
-        if os.path.isdir(mdir) else []
-    if not files:
-        raise GradError(f"--from {grid_dir}: no sweep dataset there (no metrics/*.parquet)")
+    """The best n rows of a grid dataset of the same path type: rows meeting the constraints (goal_of:
+    mean within tol of the target, coverage >= min) by nstd first, then the rest by the objective's
+    penalties. Returns ((n, d) start points in the box, fixed: {name: value} of the best row's other
+    parameters). Raises GradError if DIR holds no compatible dataset."""
     names = [b[0] for b in box]
     try:
-        t = pa.concat_tables([pq.read_table(os.path.join(mdir, f)) for f in files]).to_pydict()
-        rows = [dict(zip(t, vals)) for vals in zip(*t.values())]
-        rows = [r for r in rows if r["path"] == path]
-        for r in rows:
-            [r[k] for k in names + ["nstd", "mean_cm", "coverage"]]
-    except (KeyError, pa.ArrowInvalid, OSError) as e:
+        table = reader.read(grid_dir)
+        if table.num_rows == 0:
+            raise GradError(f"--from {grid_dir}: no sweep dataset there (no metrics/*.parquet)")
+        table = analysis.filter_rows(table, [("path", "==", path)])
+        for k in names + ["nstd", "mean_cm", "coverage"]:
+            analysis.values(table, k)
+    except reader.DatasetError as e:
         raise GradError(f"--from {grid_dir}: not a compatible sweep dataset ({e})") from None
-    if not rows:
+    if table.num_rows == 0:
         raise GradError(f"--from {grid_dir}: the dataset has no {path} rows")
-    tgt = spec.target_mean_m * 100
-
-    def key(r):
-        ok = abs(r["mean_cm"] - tgt) <= tol_m * 100 and r["coverage"] >= spec.min_coverage
-        pen = ((abs(r["mean_cm"] - tgt) / tgt) ** 2 + max(spec.min_coverage - r["coverage"], 0.0) ** 2)
-        return (0 if ok else 1, r["nstd"] if ok else pen)
-
-    good = [r for r in sorted(rows, key=key) if np.isfinite(r["nstd"])][:n]
+    goal, tgt = goal_of(spec, tol_m), spec.target_mean_m * 100
+    good = analysis.candidates(table, goal).to_pylist()
+    ok = goal.meets(table) | ~np.isfinite(analysis.values(table, "nstd"))
+    rest = [r for r, skip in zip(table.to_pylist(), ok) if not skip]
+    rest.sort(key=lambda r: (abs(r["mean_cm"] - tgt) / tgt) ** 2 + max(spec.min_coverage - r["coverage"], 0.0) ** 2)
+    good = (good + rest)[:n]
     pts = np.array([[r[k] for k in names] for r in good], np.float64)
     lo = np.array([b[1] for b in box])
     hi = np.array([b[2] for b in box])
@@ -181,7 +186,6 @@ class Optimiser:
         self.base_arrays = base.arrays()
         idx = [base.arrays()._fields.index(n) for n in cfg.names]
         lo, hi = jnp.asarray(self.lo), jnp.asarray(self.hi)
-        ppc = int(base.points_per_circle)
         if cfg.optimizer == "adam":
             opt = optax.adam(cfg.learning_rate)
         elif cfg.optimizer == "lbfgs":
@@ -193,28 +197,26 @@ class Optimiser:
         def params_of(u):
             return lo + (hi - lo) * jax.nn.sigmoid(u)
 
-        def loss(u, nv, ns):
+        def loss(u, spec):
             p = params_of(u)
             leaves = list(self.base_arrays)
             for k, i in enumerate(idx):
                 leaves[i] = p[k]
-            t = type(self.base_arrays)(*leaves)
-            return objective(sim.dev, t, lay=sim.layout, path=cfg.path, points_per_circle=ppc, n_vertices=nv,
-                             n_steps=ns, spec=cfg.spec, n_phases=cfg.n_phases)
+            return objective(sim.dev, type(self.base_arrays)(*leaves), spec, cfg.spec)
 
-        def step(u, state, nv, ns):
+        def step(u, state, spec):
             self.traces += 1
 
             def one(u1, s1):
-                (J, aux), g = jax.value_and_grad(loss, has_aux=True)(u1, nv, ns)
+                (J, aux), g = jax.value_and_grad(loss, has_aux=True)(u1, spec)
                 if cfg.optimizer == "lbfgs":
-                    upd, s2 = opt.update(g, s1, u1, value=J, grad=g, value_fn=lambda x: loss(x, nv, ns)[0])
+                    upd, s2 = opt.update(g, s1, u1, value=J, grad=g, value_fn=lambda x: loss(x, spec)[0])
                 else:
                     upd, s2 = opt.update(g, s1, u1)
                 return optax.apply_updates(u1, upd), s2, J, aux
             return jax.vmap(one)(u, state)
 
-        self.step = jax.jit(step, static_argnums=(2, 3))
+        self.step = jax.jit(step, static_argnums=(2,))
         self.init = jax.jit(jax.vmap(opt.init))
         self.params_of = jax.jit(params_of)
 
@@ -229,6 +231,11 @@ class Optimiser:
         need = objective_sizes(self.sim.measure(self.trajectories(P)))
         self.sizes = (max(self.sizes[0], need[0]), max(self.sizes[1], need[1]))
         return self.sizes
+
+    def spec(self):
+        """The SimSpec of the current sizes (the static argument of the step)."""
+        nv, ns = self.sizes
+        return self.sim.spec(self.cfg.base(), n_vertices=nv, n_steps=ns, n_phases=self.cfg.n_phases)
 
     def corner(self) -> np.ndarray:
         """The box corner with the longest path (slowest, largest, most circles, widest zigzag)."""
@@ -259,7 +266,7 @@ class Optimiser:
             P = np.asarray(self.params_of(u), np.float64)
             if self.cfg.optimizer == "adam":
                 self.ensure_sizes(P)
-            u_next, state, J, aux = self.step(u, state, *self.sizes)
+            u_next, state, J, aux = self.step(u, state, self.spec())
             J = np.asarray(J, np.float64)
             trace[:, it] = J
             better = J < best
@@ -288,9 +295,8 @@ def phase_nstd(sim, trajs, n_phases: int):
 
     shapes = sim.measure(trajs)
     nv, ns = max(s.n_vertices for s in shapes), max(s.n_steps for s in shapes)
-    m = phase_metrics(sim.dev, stack_arrays(trajs), lay=sim.layout, path=trajs[0].path,
-                      points_per_circle=int(trajs[0].points_per_circle), n_vertices=nv, n_steps=ns,
-                      n_phases=n_phases)
+    spec = sim.spec(trajs[0], n_vertices=nv, n_steps=ns, n_phases=n_phases)
+    m = phase_metrics(sim.dev, stack_arrays(trajs), spec)
     return np.asarray(m["nstd"], np.float64)
 
 
@@ -305,14 +311,7 @@ def _identity(cfg: GradConfig, starts: np.ndarray, mesh_sha: str, model) -> dict
 
 def done_starts(out_dir: str) -> dict:
     """{start index: row dict} of DIR/grad."""
-    d = os.path.join(out_dir, GRAD_DIR)
-    out = {}
-    if os.path.isdir(d):
-        for f in sorted(os.listdir(d)):
-            if f.endswith(".parquet") and not f.startswith(dataset.TMP_MARK):
-                t = pq.read_table(os.path.join(d, f)).to_pylist()
-                out.update({r["start"]: r for r in t})
-    return out
+    return {r["start"]: r for r in reader.read(out_dir, "grad").to_pylist()}
 
 
 @dataclasses.dataclass
@@ -377,7 +376,7 @@ def run_grad(sim, cfg: GradConfig, starts: np.ndarray, out_dir: str, *, sweep_re
                 rows.append(r)
                 total_sims += r["simulations"]
             name = dataset.shard_name([f"{r['start']}:{r['run_id']}" for r in rows])
-            dataset._atomic_parquet(pa.Table.from_pylist(rows), os.path.join(out_dir, GRAD_DIR, name))
+            dataset.write_parquet(pa.Table.from_pylist(rows), os.path.join(out_dir, GRAD_DIR, name))
             done.update({r["start"]: r for r in rows})
         have = dataset.done_run_ids(out_dir)
         need = {}
@@ -397,20 +396,9 @@ def run_grad(sim, cfg: GradConfig, starts: np.ndarray, out_dir: str, *, sweep_re
     return GradSummary(len(starts), optimised, len(need), total_sims, best, time.perf_counter() - t0, out_dir)
 
 
-def read_metrics(out_dir: str) -> list[dict]:
-    d = os.path.join(out_dir, "metrics")
-    rows = []
-    for f in sorted(os.listdir(d)) if os.path.isdir(d) else []:
-        if f.endswith(".parquet") and not f.startswith(dataset.TMP_MARK):
-            rows += pq.read_table(os.path.join(d, f)).to_pylist()
-    return rows
-
-
 def best_row(out_dir: str, cfg: GradConfig, tol_m: float | None = None) -> dict | None:
-    """The lowest-nstd metrics row meeting the constraints (mean within tol of the target, default
-    cfg.tol_m, and coverage >= min), or None."""
-    tol = cfg.tol_m if tol_m is None else tol_m
-    tgt = cfg.spec.target_mean_m * 100
-    ok = [r for r in read_metrics(out_dir)
-          if abs(r["mean_cm"] - tgt) <= tol * 100 + 1e-9 and r["coverage"] >= cfg.spec.min_coverage]
-    return min(ok, key=lambda r: r["nstd"]) if ok else None
+    """The best metrics row of DIR for cfg.goal(tol_m) (the lowest nstd with the mean within tol of the
+    target, default cfg.tol_m, and coverage >= min), or None."""
+    rows = reader.read(out_dir)
+    best = analysis.candidates(rows, cfg.goal(tol_m)) if rows.num_rows else rows
+    return best.slice(0, 1).to_pylist()[0] if best.num_rows else None

@@ -14,15 +14,18 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pyarrow as pa
 
+from results import analysis
 from shotsim import ParamError, Simulator, Trajectory
 from shotsim.metrics import section_metrics
 
+GRID_GOAL = analysis.Goal(target_mean_cm=None, min_coverage=None, metric="nstd")   # the least combined nstd
 
-def _heightmaps(sim: Simulator, trajs) -> np.ndarray:
+
+def _heightmaps(sim: Simulator, trajs, shapes=None) -> np.ndarray:
     """(B, nf) float64 heightmaps, sorted face order, of sets of one path type (exact kernel)."""
-    h, _, _ = sim.run_batch(trajs)
-    return np.asarray(h, np.float64)
+    return np.asarray(sim.run_many(trajs, shapes=shapes).heightmaps, np.float64)
 
 
 def _combined(sim, h):
@@ -32,8 +35,10 @@ def _combined(sim, h):
     return {k: float(v) for k, v in m.items()}
 
 
-def offset_search(sim: Simulator, traj: Trajectory, increments, *, refine_steps: int = 8):
-    """Grid over increments (m, > 0) and a gradient refinement of the best.
+def offset_search(sim: Simulator, traj: Trajectory, increments, *, refine_steps: int = 8,
+                  goal: analysis.Goal = GRID_GOAL):
+    """Grid over increments (m, > 0) and a gradient refinement of the best (the best grid row for `goal`,
+    a results.analysis.Goal on the combined metrics: by default the least nstd, no constraint).
 
     Returns dict: single (metrics of one section), grid [(increment, nstd, mean_cm, coverage)], best
     {increment, nstd, mean_cm, coverage, source: "grid" | "gradient"}, refine_trace [(increment, J)]."""
@@ -47,32 +52,32 @@ def offset_search(sim: Simulator, traj: Trajectory, increments, *, refine_steps:
         raise ParamError("offset increments must be > 0 m")
     traj = traj.validate()
     second = [dataclasses.replace(traj, y0=traj.y0 - d) for d in inc]
-    sim.measure([traj] + second)                          # ParamError: a section off the mesh
-    h = _heightmaps(sim, [traj] + second)
+    shapes = sim.measure([traj] + second)                 # ParamError: a section off the mesh
+    h = _heightmaps(sim, [traj] + second, shapes)
     h1 = h[0]
     single = _combined(sim, h1)
     grid = []
     for d, h2 in zip(inc, h[1:]):
         m = _combined(sim, h1 + h2)
         grid.append((float(d), m["nstd"], m["mean_cm"], m["coverage"]))
-    k = int(np.nanargmin([g[1] for g in grid]))
-    best = {"increment": grid[k][0], "nstd": grid[k][1], "mean_cm": grid[k][2], "coverage": grid[k][3],
-            "source": "grid"}
+    names = ("increment", "nstd", "mean_cm", "coverage")
+    rows = pa.table({"run_id": [f"{d:016.9f}" for d in inc], **dict(zip(names, map(list, zip(*grid))))})
+    best = {k: v for k, v in analysis.select(rows, goal).items() if k != "run_id"}    # ties: the smaller Δy
+    best["source"] = "grid"
 
     # gradient refinement on the smooth combined nstd (no mean or coverage penalty: w = 0)
     spec = ObjectiveSpec(w_mean=0.0, w_cov=0.0)
-    shapes = sim.measure(second)
-    nv, ns = max(s.n_vertices for s in shapes), max(s.n_steps for s in shapes)
+    nv, ns = max(s.n_vertices for s in shapes[1:]), max(s.n_steps for s in shapes[1:])
     lo_d, hi_d = float(inc.min()), float(inc.max())
     a0 = traj.arrays()
     h1j = jnp.asarray(h1, jnp.float32)
     ylo1, yhi1 = section_window(a0, path=traj.path, footprint_m=spec.footprint_m)
 
+    sspec = sim.spec(traj, n_vertices=nv, n_steps=ns)
+
     def J(d):
         t = a0._replace(y0=a0.y0 - d)
-        h2, _, _, _ = simulate_phases(sim.dev, t, lay=sim.layout, path=traj.path,
-                                      points_per_circle=int(traj.points_per_circle), n_vertices=nv, n_steps=ns,
-                                      smooth_cm=spec.thickness_smooth_cm)
+        h2, _, _, _ = simulate_phases(sim.dev, t, sspec, smooth_cm=spec.thickness_smooth_cm)
         ylo2, _ = section_window(t, path=traj.path, footprint_m=spec.footprint_m)
         st = soft_stats(h1j + h2[0], sim.dev.face_y, sim.dev.face_z, sim.layout.ground_z, ylo2, yhi1, spec)
         return st["nstd"]
@@ -115,12 +120,12 @@ def run_sections(sim: Simulator, traj: Trajectory, n_sections: int, increment: f
     if n_sections > 1 and not increment > 0:
         raise ParamError(f"--increment must be > 0 m with --sections {n_sections}, got {increment}")
     trajs = [dataclasses.replace(traj, y0=traj.y0 - k * increment).validate() for k in range(n_sections)]
-    sim.measure(trajs)                                    # every section must lie on the mesh
+    shapes = sim.measure(trajs)                           # every section must lie on the mesh
     cur = sim
     total = np.zeros(sim.scene.n_faces)
     history = []
     if not on_post_mesh:
-        h = _heightmaps(sim, trajs)
+        h = _heightmaps(sim, trajs, shapes)
         for k in range(n_sections):
             total_sorted = h[: k + 1].sum(axis=0)
             history.append(_combined(sim, total_sorted))

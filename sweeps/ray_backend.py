@@ -1,58 +1,12 @@
-"""The Ray backend of the sweep engine (`shotsim sweep grid --backend ray`, SPEC §7).
+"""The Ray backend of the sweep engine (`shotsim sweep grid --backend ray`, SPEC §7; user guide:
+docs/sweeps.md, "The Ray backend").
 
-The sets still to do are split into chunks on the driver, balanced by step count; each chunk runs on a
-Ray worker, a long-lived JAX process (one per GPU where the cluster has GPUs, one per CPU otherwise,
-JAX on the CPU there) that loads the scene once, compiles once and writes the chunk's batches as its
-own Parquet shards into DIR with `sweeps.engine.run_sets`. The driver plans, hands chunks to workers
-as they become free and reports progress (one `on_batch` call per finished chunk, about
-CHUNKS_PER_WORKER chunks per worker). The dataset is the one the local backend writes (same rows and
-run_ids; the shards are cut differently), and resuming works the same: a rerun computes only the sets
-DIR does not hold yet, whichever backend wrote the rest.
-
-Workers are Ray actors rather than plain tasks: Ray gives a GPU task a fresh process per call by
-default (`max_calls=1`), which would pay the JAX start-up and the XLA compilation on every chunk; an
-actor keeps its GPU (CUDA_VISIBLE_DEVICES set by Ray) and its compiled kernels for the whole sweep.
-Every chunk's batches get the whole grid's static shapes (polygon size, step budget), so each worker
-compiles once, as the local engine does. A worker that dies (node lost, out of memory) is restarted
-once and its chunk retried; a chunk that fails raises `ChunkError` naming it, after the workers are
-stopped. Shards already written stay valid: rerun the same command to finish.
-
-Running on one machine
-----------------------
-Without `--address` a local Ray instance is started for the sweep (all local CPUs, and the GPUs Ray
-detects) and shut down at the end:
-
-    shotsim sweep grid --preset table1 --backend ray --out runs/table1
-
-Running on a multi-node cluster
--------------------------------
-1. Every node needs the same Python environment with this project installed (`pip install -e .[ray]`:
-   the same shotsim, jax and ray versions; jax with CUDA on GPU nodes). A worker that cannot import
-   the project fails the sweep with "a Ray worker could not start".
-2. DIR must be on storage that every node mounts at the same path (NFS, Lustre, ...; renames must be
-   atomic): the workers write their shards straight into DIR/metrics (and DIR/heightmaps), and the
-   driver stages the scene as DIR/scene.npz for them to read.
-3. Start the head node, then every other node:
-
-       ray start --head --port=6379                 # on the head node
-       ray start --address=HEAD:6379                # on each worker node
-
-4. Run the sweep from a node of the cluster (usually the head):
-
-       shotsim sweep grid --preset table1 --backend ray --address HEAD:6379 --out /shared/DIR
-
-   The cluster is joined, not started: it keeps running after the sweep (`ray stop` on each node ends
-   it). A killed or failed sweep is resumed by running the same command again. Workers are one per
-   GPU (or CPU) of the cluster when the sweep starts; those Ray cannot place yet take chunks once it
-   does.
-5. The driver only computes run_ids and step counts, with JAX on the CPU: `shotsim sweep grid
-   --backend ray` sets JAX_PLATFORMS=cpu for itself (unless already set), so its JAX does not take the
-   GPU memory a worker needs; from Python, set it before importing jax.
-
-Python use:
-
-    with ray_backend.make_runner(None, sim=sim, address="HEAD:6379") as runner:
-        engine.run_grid(sim, defn, "/shared/DIR", runner=runner)
+The driver splits the sets still to do into chunks balanced by step count (`plan_chunks`, with the
+longest-first scheduler of shotsim.batching) and hands them to workers as they become free; each worker is
+a long-lived JAX process (a Ray actor: one per GPU, else one per CPU) that loads the scene once, compiles
+once (every chunk gets the whole grid's static shapes) and writes the chunk's batches as its own Parquet
+shards into DIR with `sweeps.engine.run_sets`. A worker that dies is restarted once and its chunk
+retried; a chunk that fails raises `ChunkError` naming it, after the workers are stopped.
 """
 from __future__ import annotations
 
@@ -66,8 +20,8 @@ import numpy as np
 
 import shotsim
 from shotsim import Scene, Simulator, Trajectory
-from shotsim.simulate import padded
-from sweeps import dataset
+from shotsim.batching import lpt, padded
+from sweeps import dataset, engine
 
 SCENE_FILE = "scene.npz"     # where stage_scene puts the scene in DIR
 CHUNKS_PER_WORKER = 3        # default chunks per worker: smooth progress, little padding
@@ -141,8 +95,6 @@ def run_chunk(scene_path: str, model, traj_dicts, ids, out_dir: str, *, prov: di
 
     min_vertices: {points_per_circle: the grid's largest polygon size}: the chunk's batches get the grid's
     shapes, so that all chunks share one compilation."""
-    from sweeps import engine
-
     t0 = time.perf_counter()
     if not os.path.exists(scene_path):
         raise FileNotFoundError(f"scene file {scene_path} not found on {_where()}: the scene and DIR must be "
@@ -194,24 +146,6 @@ def estimate_steps(traj: Trajectory) -> float:
     return S / (traj.speed * traj.dt)
 
 
-def lpt(weights, n: int, cap: int | None = None) -> list[list[int]]:
-    """Indices into n groups of at most `cap` members, heaviest first to the lightest group with room
-    (ties: fewest members); n is raised where cap needs it, empty groups are dropped, each group is in
-    input order."""
-    if not len(weights):
-        return []
-    n = max(1, min(int(n), len(weights)))
-    if cap:
-        n = max(n, -(-len(weights) // cap))
-    load = [0.0] * n
-    groups: list[list[int]] = [[] for _ in range(n)]
-    for i in sorted(range(len(weights)), key=lambda i: (-weights[i], i)):
-        k = min((k for k in range(n) if not cap or len(groups[k]) < cap), key=lambda k: (load[k], len(groups[k])))
-        groups[k].append(i)
-        load[k] += weights[i]
-    return [sorted(g) for g in groups if g]
-
-
 def plan_chunks(trajs, steps, *, n_chunks: int, step_budget: int, batch_size: int, exact: bool = True,
                 max_sets: int | None = None) -> tuple[list[list[int]], int]:
     """Split sets into about n_chunks chunks of balanced step count. Returns (chunks as index lists,
@@ -240,11 +174,8 @@ def plan_chunks(trajs, steps, *, n_chunks: int, step_budget: int, batch_size: in
             k = math.ceil(per_chunk / (FILL * budget))          # batches per chunk
             n_chunks = max(-(-n // (cap * k)), math.ceil(total / (k * FILL * budget)))
             cap *= k
-    by_ppc: dict[int, list[int]] = {}
-    for i, t in enumerate(trajs):
-        by_ppc.setdefault(int(t.points_per_circle), []).append(i)
     chunks = []
-    for _, members in sorted(by_ppc.items()):
+    for _, members in sorted(engine.by_points_per_circle(trajs).items()):
         w = [float(steps[i]) for i in members]
         share = max(1, round(n_chunks * (sum(w) / total if total > 0 else len(w) / n)))
         chunks += [[members[j] for j in g] for g in lpt(w, share, cap)]
@@ -358,14 +289,9 @@ class RayRunner:
 
         # plan: exact step counts and polygon sizes from the driver's measure (given, or by self.sim);
         # estimates otherwise. min_vertices: per points_per_circle the largest polygon of the sets
-        by_ppc: dict[int, list[int]] = {}
-        for i, t in enumerate(trajs):
-            by_ppc.setdefault(int(t.points_per_circle), []).append(i)
+        by_ppc = engine.by_points_per_circle(trajs)
         if shapes is None and self.sim is not None:
-            shapes = [None] * len(trajs)
-            for members in by_ppc.values():
-                for i, sh in zip(members, self.sim.measure([trajs[i] for i in members])):
-                    shapes[i] = sh
+            shapes = engine.measure(self.sim, trajs)
         if shapes is not None:
             steps = [sh.n_steps_real for sh in shapes]
             min_vertices = {p: max(shapes[i].n_vertices for i in m) for p, m in by_ppc.items()}

@@ -44,7 +44,7 @@ def test_grad_sweep_end_to_end_and_resume(sim, tmp_path):
     assert s.simulations == 2 * 2 * cfg.steps + s.evaluated
     side = pq.ParquetDataset(os.path.join(out, "grad")).read().to_pylist()
     assert sorted(r["start"] for r in side) == [0, 1]
-    rows = {r["run_id"]: r for r in grad.read_metrics(out)}
+    rows = {r["run_id"]: r for r in dataset.read_metrics(out).to_pylist()}
     schema = pq.read_schema(os.path.join(out, "metrics", os.listdir(os.path.join(out, "metrics"))[0]))
     assert schema.names == dataset.metrics_schema().names             # same schema as a grid row
     for r in side:
@@ -70,7 +70,7 @@ def test_grad_sweep_end_to_end_and_resume(sim, tmp_path):
         os.unlink(os.path.join(out, "metrics", f))
     s3 = grad.run_grad(sim, cfg, starts, out)
     assert s3.optimised == 0 and s3.evaluated == len(rows)
-    assert {r["run_id"] for r in grad.read_metrics(out)} == set(rows)
+    assert set(dataset.read_metrics(out).column("run_id").to_pylist()) == set(rows)
     # another sweep into the same DIR is refused
     with pytest.raises(dataset.SweepDirError):
         grad.run_grad(sim, _cfg(steps=4), starts, out)
@@ -110,7 +110,7 @@ def test_starts_from_grid_and_bad_dirs(tmp_path):
     d = tmp_path / "grid"
     (d / "metrics").mkdir(parents=True)
     trajs = [Trajectory(speed=v, radius=0.2, frequency=3.0) for v in (0.3, 0.4, 0.5)]
-    m = {k: np.zeros(3) for k in ("y_lo", "y_hi", "section_width_m", "projection_time_s")}
+    m = {k: np.zeros(3) for k in ("section_y_lo_m", "section_y_hi_m", "section_width_m", "projection_time_s")}
     for k in dataset.METRIC_COLUMNS:
         m[k] = np.full(3, 0.5)
     m["mean_cm"] = np.array([6.0, 5.1, 4.2])

@@ -150,11 +150,12 @@ def test_no_recompile_for_new_values(default_sim):
 def test_batch_rows_equal_single_runs(default_sim):
     trajs = [Trajectory(path="straight-circles", speed=v, radius=r, frequency=f)
              for v, r, f in [(0.5, 0.35, 5.0), (0.3, 0.1, 2.0), (0.45, 0.5, 1.0)]]
-    h, metrics, n = default_sim.run_batch(trajs)
+    res = default_sim.run_many(trajs)
+    assert res.heightmaps.shape == (3, default_sim.layout.n_faces) and (res.on_wall > 0.999).all()
     for k, t in enumerate(trajs):
         out = default_sim.run(t)
-        assert int(n[k]) == int(out.n_steps)
-        for name in ("mean_cm", "nstd", "coverage_1_3", "max_cm_2_3"):
-            assert float(metrics[name][k]) == pytest.approx(float(out.metrics[name]), rel=2e-5, abs=1e-6)
+        assert int(res.steps[k]) == int(out.n_steps)
+        for name in ("mean_cm", "nstd", "coverage_1_3", "max_cm_2_3", "section_y_lo_m", "section_y_hi_m"):
+            assert float(res.metrics[name][k]) == pytest.approx(float(out.metrics[name]), rel=2e-5, abs=1e-6)
         ref_max = float(np.max(out.heightmap))
-        assert float(np.abs(np.asarray(h[k]) - np.asarray(out.heightmap)).max()) <= 1e-4 * ref_max
+        assert float(np.abs(res.heightmaps[k] - np.asarray(out.heightmap)).max()) <= 1e-4 * ref_max

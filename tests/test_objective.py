@@ -26,8 +26,8 @@ def _sizes(sim, trajs):
 
 def _batched_value_and_grad(sim, path, nv, ns, spec=SPEC, n_phases=1, dev=None):
     dev = dev if dev is not None else sim.dev
-    f = lambda t: objective(dev, t, lay=sim.layout, path=path, points_per_circle=16, n_vertices=nv, n_steps=ns,
-                            spec=spec, n_phases=n_phases)
+    ss = sim.spec(Trajectory(path=path), n_vertices=nv, n_steps=ns, n_phases=n_phases)
+    f = lambda t: objective(dev, t, ss, spec)
     return jax.jit(jax.vmap(jax.value_and_grad(f, has_aux=True)))
 
 
@@ -125,8 +125,8 @@ def test_heightmap_equals_kernel_and_phase0_equals_metrics(sim):
     tr = Trajectory(path="straight-circles", speed=0.5, radius=0.3, frequency=4.0, dt=0.5, phase=0.4)
     sh = sim.shapes(tr)
     out = sim.run(tr, sh)
-    h, n_real, length, _ = simulate_phases(sim.dev, tr.arrays(), lay=sim.layout, path=tr.path, points_per_circle=16,
-                                           n_vertices=sh.n_vertices, n_steps=sh.n_steps, n_phases=3)
+    ss = sim.spec(tr, n_vertices=sh.n_vertices, n_steps=sh.n_steps, n_phases=3)
+    h, n_real, length, _ = simulate_phases(sim.dev, tr.arrays(), ss)
     h = np.asarray(h)
     ref = np.asarray(out.heightmap)
     # float32 rounding: increments are formed at V_R and scaled by V_i / V_R (one pass serves K phases)
@@ -135,8 +135,7 @@ def test_heightmap_equals_kernel_and_phase0_equals_metrics(sim):
     assert int(n_real) == int(out.n_steps)
     # another phase moves the layer (the pump is off at other places) but keeps the sprayed volume share
     assert np.abs(h[1] - h[0]).max() > 0.05 * ref.max()
-    pm = phase_metrics(sim.dev, stack_arrays([tr]), lay=sim.layout, path=tr.path, points_per_circle=16,
-                       n_vertices=sh.n_vertices, n_steps=sh.n_steps, n_phases=3)
+    pm = phase_metrics(sim.dev, stack_arrays([tr]), ss)
     assert np.asarray(pm["nstd"]).shape == (1, 3)
     np.testing.assert_allclose(float(pm["nstd"][0, 0]), float(out.metrics["nstd"]), rtol=1e-4)
     np.testing.assert_allclose(float(pm["mean_cm"][0, 0]), float(out.metrics["mean_cm"]), rtol=1e-4)

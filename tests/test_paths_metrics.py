@@ -173,8 +173,7 @@ def test_gradients_are_finite(default_sim):
 
     def f(speed, radius):
         a = tr.arrays()._replace(speed=speed, radius=radius)
-        out = simulate_one(default_sim.dev, a, lay=default_sim.layout, path=tr.path, points_per_circle=16,
-                           n_vertices=sh.n_vertices, n_steps=sh.n_steps)
+        out = simulate_one(default_sim.dev, a, default_sim.spec(tr, n_vertices=sh.n_vertices, n_steps=sh.n_steps))
         return out.metrics["mean_cm_2_3"]
 
     g = jax.grad(f, argnums=(0, 1))(jnp.float32(0.5), jnp.float32(0.35))

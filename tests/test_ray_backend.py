@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from shotsim import Simulator
-from shotsim.simulate import padded
+from shotsim.batching import padded
 from sweeps import dataset, engine, grid
 
 ray = pytest.importorskip("ray")

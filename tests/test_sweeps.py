@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from shotsim import Simulator
+from shotsim.batching import plan_batches
 from sweeps import dataset, engine, grid
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -54,7 +55,7 @@ def test_sweep_rows_equal_single_simulations(coarse_scene, tmp_path):
         assert row["steps"] == int(out.n_steps)
         for name in dataset.METRIC_COLUMNS + ("projection_time_s", "section_width_m"):
             assert row[name] == pytest.approx(float(out.metrics[name]), rel=1e-5, abs=1e-6), name
-        assert row["section_y_lo_m"] == pytest.approx(float(out.metrics["y_lo"]), abs=1e-6)
+        assert row["section_y_lo_m"] == pytest.approx(float(out.metrics["section_y_lo_m"]), abs=1e-6)
     # the same sweep again: nothing to do
     s2 = engine.run_grid(sim, defn, str(tmp_path / "sw"))
     assert (s2.computed, s2.skipped) == (0, 8)
@@ -115,7 +116,7 @@ def test_two_forced_cpu_devices_equal_one(tmp_path):
 
 def test_plan_batches_caps_sets_and_steps():
     steps = [100, 5, 70, 30, 30, 200, 1]
-    batches = engine.plan_batches(steps, max_sets=3, max_steps=210)
+    batches = plan_batches(steps, max_sets=3, max_steps=210)
     assert sorted(i for b in batches for i in b) == list(range(len(steps)))
     for b in batches:
         assert len(b) <= 3
@@ -141,7 +142,7 @@ def test_grid_definitions():
 
 
 def test_balance_and_positions_round_trip():
-    from shotsim.simulate import balance, positions
+    from shotsim.batching import balance, positions
     steps = [50, 10, 40, 5, 30]
     order, load = balance(steps, 2, 3, filler=len(steps), filler_steps=0)
     assert sorted(order.tolist()) == [0, 1, 2, 3, 4, 5]            # one filler place

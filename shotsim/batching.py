@@ -1,0 +1,78 @@
+"""Host-side batching (plain Python and numpy, nothing traced): padded sizes on a ladder, one longest-first
+scheduler (`lpt`) and the plans built on it: sets over devices (`balance`, undone by `positions`), sets
+into batches (`plan_batches`). sweeps.ray_backend cuts its chunks with the same `lpt`."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from shotsim.kernel import STEP_CHUNK
+
+
+def padded(n: int, *, multiple: int = STEP_CHUNK, ratio: float = 2 ** 0.25) -> int:
+    """Smallest size >= n on a geometric ladder (ratio) rounded up to a multiple: few distinct shapes."""
+    n = max(int(n), 1)
+    k = math.ceil(math.log(max(n / multiple, 1.0), ratio) - 1e-9)
+    size = int(math.ceil(multiple * ratio ** k / multiple) * multiple)
+    while size < n:
+        k += 1
+        size = int(math.ceil(multiple * ratio ** k / multiple) * multiple)
+    return size
+
+
+def lpt(weights, n: int, cap: int | None = None) -> list[list[int]]:
+    """Longest processing time first: indices into n groups of at most `cap` members, heaviest first to the
+    lightest group with room (ties: fewest members, then the first); n is raised where cap needs it, empty
+    groups are dropped, each group is in input order."""
+    if not len(weights):
+        return []
+    n = max(1, min(int(n), len(weights)))
+    if cap:
+        n = max(n, -(-len(weights) // cap))
+    load = [0.0] * n
+    groups: list[list[int]] = [[] for _ in range(n)]
+    for i in sorted(range(len(weights)), key=lambda i: (-weights[i], i)):
+        k = min((k for k in range(n) if not cap or len(groups[k]) < cap), key=lambda k: (load[k], len(groups[k])))
+        groups[k].append(i)
+        load[k] += weights[i]
+    return [sorted(g) for g in groups if g]
+
+
+def balance(steps, n_devices: int, per_device: int | None = None, filler: int = 0, filler_steps=None):
+    """Assign sets (real step counts `steps`) to devices, the same number each (per_device, default the
+    ceiling), by `lpt`. Missing places get index `filler` (costing filler_steps, default steps[filler]).
+    Returns (order (n_devices * per_device,) indices, device k's sets at [k*per:(k+1)*per]; the largest
+    device load)."""
+    per = per_device or -(-len(steps) // n_devices)
+    if len(steps) > per * n_devices:
+        raise ValueError(f"{len(steps)} sets do not fit {n_devices} devices x {per}")
+    fill = steps[filler] if filler_steps is None else filler_steps
+    idx = list(range(len(steps))) + [filler] * (per * n_devices - len(steps))
+    cost = [steps[i] for i in range(len(steps))] + [fill] * (per * n_devices - len(steps))
+    groups = lpt(cost, n_devices, per)
+    order = np.array([idx[j] for g in groups for j in g], dtype=np.int64)
+    return order, max(sum(cost[j] for j in g) for g in groups)
+
+
+def positions(order, n: int) -> np.ndarray:
+    """(n,) the first place of each set 0..n-1 in a device order from `balance` (fillers may repeat)."""
+    sets, first_place = np.unique(np.asarray(order), return_index=True)
+    first = np.full(n, -1, dtype=np.int64)
+    keep = sets < n
+    first[sets[keep]] = first_place[keep]
+    return first
+
+
+def plan_batches(steps, *, max_sets: int, max_steps: int) -> list[list[int]]:
+    """Indices grouped longest first: a batch closes at max_sets sets or before exceeding max_steps."""
+    batches, cur, cur_steps = [], [], 0
+    for i in sorted(range(len(steps)), key=lambda i: -steps[i]):
+        if cur and (len(cur) == max_sets or cur_steps + steps[i] > max_steps):
+            batches.append(cur)
+            cur, cur_steps = [], 0
+        cur.append(i)
+        cur_steps += steps[i]
+    if cur:
+        batches.append(cur)
+    return batches
