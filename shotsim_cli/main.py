@@ -33,6 +33,7 @@ COMMANDS = {
     "plan": ("plan_cmd", "plan a reachable, collision-checked joint path on the mesh and export it (JSON/CSV/RAPID)"),
     "send": ("send_cmd", "send a plan's joint targets to the robot controller in acknowledged batches"),
     "robot": ("robot_cmd", "robot tools: robot emulate (a virtual controller that executes and logs)"),
+    "view": ("view_cmd", "write an interactive 3-D page of a simulate, sections or executed result"),
 }
 
 _LOG_NAMES = ("shotsim", "shotsim_cli", "planner", "results", "sweeps", "robot_link")
