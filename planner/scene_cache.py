@@ -70,6 +70,7 @@ def load_scene_for(mesh_path: str | None, units: str = "m", *, say=None):
         try:
             scene = load_scene(cache)
             say(f"scene    {name}: {scene.n_faces} faces, from cache {cache} ({time.perf_counter() - t0:.1f} s)")
+            _warn_uneven(scene, name)
             return scene, info
         except SceneError as e:
             log.warning("scene cache %s unusable (%s); rebuilding", cache, e)
@@ -81,4 +82,14 @@ def load_scene_for(mesh_path: str | None, units: str = "m", *, say=None):
         log.warning("cannot write the scene cache %s (%s)", cache, e.strerror or e)
         where = "not cached"
     say(f"scene    {name}: {scene.n_faces} faces, built in {time.perf_counter() - t0:.1f} s, {where}")
+    _warn_uneven(scene, name)
     return scene, info
+
+
+def _warn_uneven(scene, name: str) -> None:
+    """Log a warning when the mesh's face areas above the floor vary enough to bias face-count metrics."""
+    from planner.scan import uneven_faces_warning
+
+    msg = uneven_faces_warning(scene.vertices, scene.faces, ground_z=scene.ground_z, name=name)
+    if msg:
+        log.warning(msg)

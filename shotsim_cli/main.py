@@ -34,6 +34,7 @@ COMMANDS = {
     "send": ("send_cmd", "send a plan's joint targets to the robot controller in acknowledged batches"),
     "robot": ("robot_cmd", "robot tools: robot emulate (a virtual controller that executes and logs)"),
     "view": ("view_cmd", "write an interactive 3-D page of a simulate, sections or executed result"),
+    "mesh": ("mesh_cmd", "mesh tools: mesh prepare (a scan to a near-uniform tunnel mesh), mesh check"),
 }
 
 _LOG_NAMES = ("shotsim", "shotsim_cli", "planner", "results", "sweeps", "robot_link")
