@@ -1,6 +1,6 @@
 """From a scan to a tunnel mesh: a point cloud or a raw mesh -> a checked, near-uniform triangle mesh.
 
-The section metrics count faces (SPEC §6, as the report's do), so a mesh whose faces differ in size weights the
+The section metrics count faces (docs/model.md, as the report's do), so a mesh whose faces differ in size weighs the
 small ones more; the report re-meshed its scan to about 9 cm² faces. `prepare` does that here, using the
 tunnel's (theta, y) chart as a height field (the chart of `planner.scene_build`: a straight axis along y
 through (x_a, z_a); a wall point is at distance r(theta, y) from it):

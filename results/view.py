@@ -11,7 +11,7 @@ mesh.ply, steps.parquet), its `sections/` (the combined layer of N sections, on 
 first section's TCP path) and its `executed/` (the deposit of an executed robot log, on the parent's mesh, with
 the logged TCP path while spraying, and the planned section bounds).
 
-What is drawn (all in the world frame, m): the post-shotcrete mesh (SPEC §4.9: each vertex moved along its
+What is drawn (all in the world frame, m): the post-shotcrete mesh (docs/model.md: each vertex moved along its
 inward normal by the mean thickness of its faces) coloured per face by the thickness, cm; the section bounds
 as the cuts of that surface by the planes y = lo and y = hi of each part (3/3 solid, 2/3 dashed, 1/3 dotted),
 lifted LINE_LIFT_M off the surface; the TCP path lifted off the wall along the spray axis by the layer's
