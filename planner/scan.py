@@ -45,6 +45,8 @@ SCAN_FORMATS = tuple(dict.fromkeys(POINT_FORMATS + MESH_FORMATS))
 OUTLIER_K = 4.0              # outlier threshold in units of the scan's noise ...
 OUTLIER_MIN_M = 0.015        # ... but never below this, m (the curvature of rock relief over a cell or two)
 PROFILE_FINE = 4             # the median profile r(theta) that spaces the nodes: bins this many times finer
+RELAX_ITERATIONS = 1         # node relaxation passes (relax): the spacing evens, the surface moves < 5 mm
+RELAX_RATE = 0.5
 MIN_POINTS = 2               # a node with fewer points is filled from its neighbours, as a hole
 MAX_HOLE_M2 = 2.0            # default largest hole that is filled, m² (a tripod's blind spot, a shadow)
 MAX_FILL_SHARE = 0.5         # more than this share of the nodes without points: refused (too sparse a scan)
@@ -405,6 +407,23 @@ def fill_holes(r: np.ndarray, ring: bool) -> tuple[np.ndarray, list[np.ndarray]]
     return out, holes
 
 
+def relax(grid: Grid, axis_xz, r: np.ndarray, iterations: int = RELAX_ITERATIONS) -> np.ndarray:
+    """Even out the node spacing that noise in r leaves where the chart rays meet the wall obliquely (near the
+    floor a few mm of r move a node sideways): each node's r is moved towards the value that puts it at the
+    mean of its four grid neighbours along its ray (the neighbours' mean projected on the ray), by RELAX_RATE,
+    RELAX_ITERATIONS times (one pass: face areas 7.2..10.3 instead of 7.2..11.3 cm² on the test scan, the
+    surface moved by under 5 mm where the rock relief is tightest). Returns r (n_t, n_y)."""
+    t = grid.theta[:, None]
+    d = np.stack(np.broadcast_arrays(np.cos(t), np.sin(t)), axis=-1)          # ray directions (x, z)
+    for _ in range(iterations):
+        p = r[..., None] * d                                                   # (n_t, n_y, 2) from the axis
+        pt = np.concatenate([p[-1:], p, p[:1]]) if grid.ring else np.concatenate([p[:1], p, p[-1:]])
+        py = np.concatenate([p[:, :1], p, p[:, -1:]], axis=1)
+        mean = 0.25 * (pt[:-2] + pt[2:] + py[:, :-2] + py[:, 2:])
+        r = r + RELAX_RATE * ((mean * d).sum(axis=-1) - r)
+    return r
+
+
 def grid_mesh(grid: Grid, axis_xz, r: np.ndarray) -> trimesh.Trimesh:
     """The triangle mesh of node distances r (n_t, n_y), m: vertex k * n_y + j at (theta_k, y_j), two
     triangles per quad, normals (right-hand winding) into the tunnel; a ring closes over theta."""
@@ -492,7 +511,7 @@ def mesh_points(points: np.ndarray, face_area_cm2: float = 9.0, *, axis_xz=None,
         raise ScanError(f"{name}: {empty:.0%} of the {grid.n_t * grid.n_y} grid nodes of {face_area_cm2:g} cm² "
                         "faces have no point: too sparse a scan for this face area (use a larger --face-area-cm2)")
     filled, holes = fill_holes(node_r, ring)
-    mesh = grid_mesh(grid, axis, filled)
+    mesh = grid_mesh(grid, axis, relax(grid, axis, filled))
     hole_info = _holes_report(holes, grid, axis, filled)
     if hole_info and hole_info[0]["area_m2"] > max_hole_m2:
         h = hole_info[0]

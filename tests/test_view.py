@@ -153,7 +153,8 @@ window.addEventListener('load', () => setTimeout(() => {
   const cv = Array.from(gd.querySelectorAll('canvas')).map(c => [c.width, c.height,
       !!(c.getContext('webgl2') || c.getContext('webgl') || c.getContext('experimental-webgl'))]);
   Plotly.toImage(gd, {format: 'png', width: 800, height: 600})
-    .then(url => __report({canvases: cv, errors: window.__errors, png: url}))
+    .then(url => __report({canvases: cv, errors: window.__errors, png: url,
+                           fetched: performance.getEntriesByType('resource').map(e => e.name)}))
     .catch(e => __report({canvases: cv, errors: window.__errors.concat([String(e)])}));
 }, 300));
 </script>"""
@@ -176,12 +177,14 @@ def test_view_renders_non_blank_in_headless_chromium(result, tmp_path):
     page.write_text((tmp_path / "v.html").read_text().replace("</body>", CHECK + "</body>", 1))
     cmd = [exe, "--headless", "--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader",
            "--enable-unsafe-swiftshader", "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}",
-           "--window-size=1000,700", "--virtual-time-budget=20000", "--dump-dom", page.as_uri()]
+           "--window-size=1000,700", "--virtual-time-budget=20000", "--host-resolver-rules=MAP * ~NOTFOUND",
+           "--dump-dom", page.as_uri()]
     dom = subprocess.run(cmd, capture_output=True, text=True, timeout=120).stdout
     m = re.search(r'<pre id="check">(.*?)</pre>', dom, re.S)
     assert m, f"the check script did not report (chromium output {len(dom)} chars)"
     rep = json.loads(html.unescape(m.group(1)))
     assert rep["errors"] == [] and rep["canvases"] and all(c[2] and c[0] > 100 for c in rep["canvases"])
+    assert [u for u in rep["fetched"] if not u.startswith(("data:", "blob:"))] == []     # no network, no file
     png = base64.b64decode(rep["png"].split(",", 1)[1])
     (tmp_path / "render.png").write_bytes(png)
     img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
