@@ -1,8 +1,6 @@
-"""The deposition kernel (SPEC §4.3-4.4) for one parameter set: per step a fixed-size candidate set of
-faces around the aim point (a window over the chart buckets), gather, compute, scatter-add. Float32.
-
-Work per step is bounded by the window (`Layout.n_slots` faces), not the mesh. Steps are processed in
-chunks by `lax.scan` so memory stays O(chunk * slots) however long the path is.
+"""The deposition kernel (SPEC §4.3-4.4): per step a fixed-size candidate set of faces around the aim point
+(a window over the chart buckets, `Layout.n_slots` faces, not the mesh), gather, compute, scatter-add, in
+chunks of steps so memory stays O(chunk * slots) however long the path is. Float32.
 """
 from __future__ import annotations
 
@@ -53,8 +51,7 @@ def face_increments(faces, nozzle, axis, volume, model, smooth_cm: float = 0.0):
     dd = dx * dx + dy * dy + dz * dz
     beta = atan2_nonneg(safe_sqrt(dd - d_out * d_out), d_out)
     n_dot_z = nx_ * zx + ny_ * zy + nz_ * zz
-    # depth of each vertex along the axis
-    c0, c1, c2 = (f[f"q{i}x"] * zx + f[f"q{i}y"] * zy + f[f"q{i}z"] * zz - n_dot_z for i in range(3))
+    c0, c1, c2 = (f[f"q{i}x"] * zx + f[f"q{i}y"] * zy + f[f"q{i}z"] * zz - n_dot_z for i in range(3))  # depths
     ahead = (c0 > 1e-6) & (c1 > 1e-6) & (c2 > 1e-6) & (d_out > 0)
     h = model.nozzle_distance
     ratio = h * h * d_out / jnp.where(ahead, c0 * c1 * c2, 1.0)

@@ -126,12 +126,9 @@ def objective_value(stats: dict, spec: ObjectiveSpec):
 def simulate_phases(dev, traj, spec: SimSpec, *, chunk: int | None = None, smooth_cm: float = 0.0,
                     smooth_end: bool = False):
     """One parameter set (TrajArrays of scalars) over spec.n_phases pump phases (`trajectory_steps`, with
-    smooth_end); each chunk of steps is recomputed under reverse mode (memory O(chunk x slots)).
-
-    Returns (heightmaps (K, nf) m sorted order, n_real () int real steps, length () m path length,
-    on_wall () chart validity). spec.n_vertices, n_steps: padded sizes (`Simulator.measure`); a path longer
-    than them is cut, so size them for every value the parameters may take. smooth_cm: see
-    kernel.thickness_cm."""
+    smooth_end; smooth_cm: kernel.thickness_cm), each chunk of steps recomputed under reverse mode.
+    Returns (heightmaps (K, nf) m sorted order, n_real () int real steps, length () m path length, on_wall
+    () chart validity). spec.n_vertices, n_steps: padded sizes (`Simulator.measure`); a longer path is cut."""
     pv, st, vols, n_real = trajectory_steps(dev, traj, spec, smooth_end=smooth_end)
     h = deposit_steps(dev, spec.lay, st.tcp, st.axis, vols, chunk=chunk, smooth_cm=smooth_cm, remat=True)[0]
     return h, n_real, pv.length, pv.on_wall
