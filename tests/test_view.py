@@ -172,12 +172,12 @@ def test_view_renders_non_blank_in_headless_chromium(result, tmp_path):
     from PIL import Image
 
     exe = _chromium()
-    view.write_view(result["dir"], tmp_path / "v.html")
+    view.write_view(result["dir"], tmp_path / "v.html", max_faces=5000)      # small: quick in software GL
     page = tmp_path / "check.html"
     page.write_text((tmp_path / "v.html").read_text().replace("</body>", CHECK + "</body>", 1))
     cmd = [exe, "--headless", "--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader",
            "--enable-unsafe-swiftshader", "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}",
-           "--window-size=1000,700", "--virtual-time-budget=20000", "--host-resolver-rules=MAP * ~NOTFOUND",
+           "--window-size=1000,700", "--virtual-time-budget=3000", "--host-resolver-rules=MAP * ~NOTFOUND",
            "--dump-dom", page.as_uri()]
     dom = subprocess.run(cmd, capture_output=True, text=True, timeout=120).stdout
     m = re.search(r'<pre id="check">(.*?)</pre>', dom, re.S)
