@@ -1,8 +1,8 @@
 """The `shotsim` command line: one entry point, one subcommand per job.
 
-    shotsim tunnel   --out FILE ...   write a synthetic tunnel mesh (SPEC §10)
+    shotsim tunnel   --out FILE ...   write a synthetic tunnel mesh (docs/design.md §10)
     shotsim simulate --out DIR ...    simulate one trajectory on a mesh and write its results
-    shotsim sweep grid --out DIR ...  run a parameter grid into a resumable Parquet dataset (SPEC §7)
+    shotsim sweep grid --out DIR ...  run a parameter grid into a resumable Parquet dataset (docs/design.md §7)
 
 Error contract (every subcommand): bad input (a mesh, a parameter, a file, a flag) prints exactly one line
 `shotsim: error: <message>` to stderr and exits 2, never a traceback. Anything unexpected prints one line

@@ -1,6 +1,6 @@
 """The trajectory parameters on the command line (`shotsim simulate`, `shotsim sweep offset`, `plan --params`).
 
-The flags are generated from the `shotsim.Trajectory` dataclass (SPEC §2, §11: one parameter object; flag =
+The flags are generated from the `shotsim.Trajectory` dataclass (docs/design.md §2, §11: one parameter object; flag =
 field name with dashes, type from the field's default), so a new field becomes a flag, a `--params` JSON key
 and a metrics.json entry without touching this module.
 
@@ -13,7 +13,7 @@ import dataclasses
 import json
 import os
 
-# Help text of the trajectory fields (units as SPEC §11); a field missing here still gets a flag.
+# Help text of the trajectory fields (units as docs/design.md §11); a field missing here still gets a flag.
 FIELD_HELP = {
     "path": "path family",
     "speed": "TCP speed, m/s",

@@ -20,7 +20,7 @@ def add_arguments(p) -> None:
     e = sub.add_parser("emulate", help="run a virtual controller", description=__doc__.splitlines()[0])
     add_link_arguments(e, peer="PC (shotsim send --role client)")
     e.add_argument("--log", metavar="FILE.csv", help="write the executed trajectory here")
-    e.add_argument("--fault-plan", metavar="SPEC", help="faults to inject, comma-separated: drop-after:N, "
+    e.add_argument("--fault-plan", metavar="FAULTS", help="faults to inject, comma-separated: drop-after:N, "
                    "drop-every:N, delay-ack:MS, garbage-after:N")
     e.add_argument("--plan", metavar="PLAN_DIR", help="plan.json whose tool and section base poses place the TCP "
                    "in the world frame for the log (the controller's tool and work object); default: base frame, "

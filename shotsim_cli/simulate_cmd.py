@@ -11,7 +11,7 @@ Outputs in --out DIR (each file written atomically; metrics.json last, so its pr
   steps.parquet   the real steps only: t_s (step i at i*dt), tcp_*, axis_*, nozzle_* (= tcp - h*axis), volume_m3
   heightmap.npy   (nf,) float32 layer thickness per face, m, mesh face order (= faces of mesh.ply)
   mesh.ply        the scene mesh (vertices and faces in scene order)
-  shotcrete.ply   the post-shotcrete mesh (SPEC §4.9) with per-vertex thickness_m and colours
+  shotcrete.ply   the post-shotcrete mesh (docs/design.md §4.9) with per-vertex thickness_m and colours
   heightmap.png   the unrolled wall, colour-mapped, with the 1/3, 2/3, 3/3 section bounds
   profile.png     thickness along the section middle line
 """
@@ -28,7 +28,7 @@ from shotsim_cli.params import add_trajectory_arguments, trajectory_from_args
 
 OUTPUT_FILES = ("metrics.json", "steps.parquet", "heightmap.npy", "mesh.ply", "shotcrete.ply", "heightmap.png",
                 "profile.png")
-HEIGHTMAP_DTYPE = "float32"     # the kernels' precision (SPEC §3)
+HEIGHTMAP_DTYPE = "float32"     # the kernels' precision (docs/design.md §3)
 
 
 # ------------------------------------------------------------------------------------------ simulation

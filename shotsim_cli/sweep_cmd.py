@@ -1,4 +1,4 @@
-"""`shotsim sweep`: parameter sweeps into a Parquet dataset (SPEC §7, §11; docs/sweeps.md).
+"""`shotsim sweep`: parameter sweeps into a Parquet dataset (docs/design.md §7, §11; docs/sweeps.md).
 
     shotsim sweep grid (--preset table1|table2 | --grid FILE.toml) [--mesh FILE [--units m|cm|mm]] --out DIR
                        [--backend local|ray] [--address ADDR] [--batch N] [--keep-heightmaps] [-q]

@@ -1,4 +1,4 @@
-"""`shotsim tunnel`: write a synthetic tunnel mesh (planner.tunnel.make_tunnel, SPEC §10)."""
+"""`shotsim tunnel`: write a synthetic tunnel mesh (planner.tunnel.make_tunnel, docs/design.md §10)."""
 from __future__ import annotations
 
 import os
