@@ -80,6 +80,24 @@ def test_static_perpendicular_spray_flat_wall(flat_scene):
     np.testing.assert_allclose(h, expected, rtol=1e-4, atol=1e-5 * expected.max())
 
 
+def test_smooth_thickness_option_bounds_the_exact_deposit(flat_scene):
+    """face_increments' one static option: the softplus of the thickness polynomial lies above the clip by
+    at most w ln 2 (cm) and tends to it as w -> 0; w = 0 is the exact kernel."""
+    from shotsim.kernel import face_increments, thickness_cm
+    alpha = jnp.linspace(0.0, 12.0, 241)
+    exact = np.asarray(thickness_cm(alpha, DEFAULT_MODEL.thickness_coeffs))
+    assert exact[0] == pytest.approx(18.40) and exact[-1] == 0.0
+    for w in (0.3, 0.01):
+        smooth = np.asarray(thickness_cm(alpha, DEFAULT_MODEL.thickness_coeffs, w))
+        assert np.all(smooth >= exact - 1e-5) and np.all(smooth - exact <= w * np.log(2) + 1e-5)
+    dev, lay = prepare(flat_scene)
+    nozzle, axis = jnp.array([0.0, 0.1, 2.1]), jnp.array([1.0, 0.0, 0.0])
+    f = lambda w: np.asarray(face_increments(dev.faces, nozzle, axis, 0.8e-3, DEFAULT_MODEL, w))
+    h0, h1 = f(0.0), f(1e-4)
+    assert (h0 > 0).sum() > 150 and np.abs(h1 - h0).max() <= 1e-4 * h0.max()
+    assert (f(0.3) >= h0 - 1e-9).all() and (f(0.3) > 0).sum() > (h0 > 0).sum()
+
+
 def test_deposited_volume_equals_sprayed_times_retained(default_scene, default_sim):
     out = default_sim.run(Trajectory(path="straight-circles", speed=0.5, radius=0.35, frequency=5.0))
     h = default_sim.to_mesh_order(out.heightmap).astype(np.float64)
