@@ -1,6 +1,9 @@
-"""One self-contained HTML page per sweep analysis (`shotsim results report`): the sweep definition(s),
-row counts, the best set per path type side by side, the plots (PNG, base64-embedded: the page needs no
-other file and no network) and the metric tables. No script, no external style sheet.
+"""One self-contained HTML page per sweep analysis (`shotsim results report`). It opens with the answer: the
+chosen set (analysis.select for the goal), its unrolled wall, its planned metrics (and the executed ones when
+given) and an interactive 3-D view of its layer (results.view, plotly.js inlined); then row counts, the best
+set per path type side by side, the plots (PNG, base64-embedded), the metric tables, and at the end the raw
+sweep definition(s) in a collapsed <details>. The page needs no other file and no network: its only
+scripts are plotly.js and the view's, and no src/href points outside the page.
 
 Python API: `build_report(dirs, out_html, goal)`; callers (the demo) can append their own sections with
 `extra_sections=[(title, html)]`, using `img_tag(png)` for pictures.
@@ -93,37 +96,44 @@ def ranked_table(table, goal: analysis.Goal, top: int) -> str:
 
 
 def build_report(dirs, out_html: str, goal: analysis.Goal = analysis.Goal(), *, where=(), scene=None,
-                 top: int = 20, title: str | None = None, extra_sections=()) -> dict:
+                 top: int = 20, title: str | None = None, extra_sections=(), executed: dict | None = None,
+                 view: bool = True, view_max_faces: int | None = None) -> dict:
     """Write the HTML report of one or several datasets to `out_html` (atomic).
 
     goal: what "best" means (analysis.Goal). where: row filters (analysis.filter_rows). scene: the scene of
     the datasets (default: rebuilt from each DIR/sweep.json, analysis.scene_for) for the heightmap and
     profile of each best set, which are read from DIR/heightmaps or re-simulated. top: rows in the metric
-    tables. extra_sections: [(title, html)] appended at the end.
-    Returns {"path", "n_rows", "n_images", "best": {path type: summary dict or reason str}, "wall_s"}."""
+    tables. extra_sections: [(title, html)] appended after the tables. executed: the chosen set's metrics as
+    executed (a metrics.json-shaped dict with "sections" and "projection_time_s"), shown beside the planned
+    ones. view: embed the 3-D view of the chosen set (view_max_faces: its face budget, default results.view's).
+    Returns {"path", "n_rows", "n_images", "best": {path type: summary dict or reason str}, "chosen": run_id
+    or None, "view": whether the 3-D view is on the page, "wall_s"}."""
     t0 = time.perf_counter()
     dirs = [dirs] if isinstance(dirs, (str, os.PathLike)) else [os.fspath(d) for d in dirs]
     table = analysis.load(dirs, where)                       # the data
     best = analysis.best_per_path(table, goal)
     maps = best_heightmaps(best, scene)                      # stored or re-simulated heightmaps
     title = title or "Shotcrete sweep results"
+    answer, chosen, n_answer, has_view = answer_html(table, goal, best, maps, executed, view, view_max_faces)
     parts = [f"<h1>{esc(title)}</h1>",
              f'<p>Goal: <b>{esc(goal.describe())}</b>. Datasets: {esc(", ".join(dirs))}. Filters: '
              f'{esc(", ".join(map(str, where)) or "none")}. Generated {esc(time.strftime("%Y-%m-%d %H:%M:%S"))}.</p>',
-             definitions_html(dirs), counts_html(table, goal), best_html(best)]
+             answer, counts_html(table, goal), best_html(best)]
     pictures, n_img = plots_html(table, goal, best, maps, top)
+    n_img += n_answer
     parts += [pictures, "<h2>Metric tables</h2>"]
     for p in _paths(table):
         sub = analysis.filter_rows(table, [("path", "==", p)])
         parts.append(f"<h3>{esc(p)}: the {top} best sets meeting the constraints</h3>{ranked_table(sub, goal, top)}")
     parts += [f"<h2>{esc(t)}</h2>{body}" for t, body in extra_sections]
+    parts.append(definitions_html(dirs))
     page = ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<title>{esc(title)}</title><style>{_CSS}</style></head>"
             f"<body>\n{chr(10).join(parts)}\n</body></html>\n")
     write_text(out_html, page, makedirs=True)
     return {"path": out_html, "n_rows": table.num_rows, "n_images": n_img,
             "best": {p: analysis.summary(r, goal) if isinstance(r, dict) else r for p, r in best.items()},
-            "wall_s": time.perf_counter() - t0}
+            "chosen": chosen, "view": has_view, "wall_s": time.perf_counter() - t0}
 
 
 def _paths(table) -> list[str]:
@@ -148,8 +158,9 @@ def best_heightmaps(best: dict, scene=None) -> dict:
 
 
 def definitions_html(dirs) -> str:
-    """The "Sweep definition" section: each dataset's sweep.json record (preset, grid, mesh, model)."""
-    out = ["<h2>Sweep definition</h2>"]
+    """The "Sweep definition" section, collapsed (<details>): each dataset's sweep.json record (preset, grid,
+    mesh, model)."""
+    out = ['<details id="sweep-definition"><summary><b>Sweep definition</b> (the raw records)</summary>']
     for d in dirs:
         rec = analysis.sweep_record(d)
         ident = rec.get("identity", {})
@@ -160,6 +171,7 @@ def definitions_html(dirs) -> str:
         text = json.dumps(info, indent=2, sort_keys=True)
         text = re.sub(r"\[\s+([^\[\]{}]*?)\s+\]", lambda m: "[" + re.sub(r"\s+", " ", m.group(1)) + "]", text)
         out.append(f"<h3>{esc(d)}</h3><pre>{esc(text)}</pre>")
+    out.append("</details>")
     return "\n".join(out)
 
 
@@ -225,3 +237,75 @@ def plots_html(table, goal: analysis.Goal, best: dict, maps: dict, top: int) -> 
             picture("profile", f"{p}: best set, thickness along the section middle", table=sub, goal=goal,
                     scene=sc, row=row, heightmap_m=hm)
     return "\n".join(out), n_img
+
+
+def answer_html(table, goal: analysis.Goal, best: dict, maps: dict, executed=None, view: bool = True,
+                view_max_faces: int | None = None) -> tuple[str, str | None, int, bool]:
+    """The page's opening section: the chosen set (analysis.select), its unrolled wall (maps: best_heightmaps),
+    its planned metrics beside the executed ones (when given) and its interactive 3-D view.
+    Returns (html, chosen run_id or None, pictures drawn, whether the 3-D view is embedded)."""
+    out = ["<h2>The answer</h2>"]
+    try:
+        row = analysis.select(table, goal)
+    except analysis.NoMatchError as e:
+        out.append(f'<p class="note">no set chosen: {esc(e)}</p>')
+        return "\n".join(out), None, 0, False
+    s = analysis.summary(row, goal)
+    out.append(f"<p>Chosen set: <b>{esc(row['path'])}</b>, "
+               + esc(", ".join(f"{n} {_fmt(s['params'][n], 4)}" for n in analysis.PARAM_NAMES if n != "path"))
+               + f" (run_id {esc(row['run_id'])}).</p>")
+    out.append(_metrics_table(s, executed))
+    m = maps.get(row["path"])
+    if not (isinstance(m, tuple) and best.get(row["path"], {}).get("run_id") == row["run_id"]):
+        out.append(f'<p class="note">no picture of the chosen set ({esc(m if isinstance(m, str) else "no heightmap")})</p>')
+        return "\n".join(out), row["run_id"], 0, False
+    sc, hm, _ = m
+    n_img = 0
+    with tempfile.TemporaryDirectory(prefix="shotsim-report-") as tmp:
+        png = os.path.join(tmp, "answer.png")
+        try:
+            plots.plot("heightmap", png, table=table, goal=goal, scene=sc, row=row, heightmap_m=hm)
+            out.append(img_tag(png, "the chosen set: unrolled wall"))
+            n_img = 1
+        except ValueError as e:
+            out.append(f'<p class="note">the chosen set: not drawn ({esc(e)})</p>')
+    has_view = False
+    if view:
+        out.append("<h3>The chosen set in 3-D (drag to rotate, scroll to zoom)</h3>")
+        out.append(_view_of(row, sc, hm, s, view_max_faces))
+        has_view = True
+    return "\n".join(out), row["run_id"], n_img, has_view
+
+
+def _metrics_table(s: dict, executed) -> str:
+    """Planned (and executed) metrics of the chosen set per part, and its lining when the dataset has one."""
+    cols = [("planned", s["sections"], s["projection_time_s"])]
+    if executed:
+        cols.append(("as executed", executed["sections"], executed.get("projection_time_s")))
+    rows = [[f"{m} {p}"] + [_fmt(c[1][p][m], 3) for c in cols]
+            for p in ("3/3", "2/3", "1/3") for m in analysis.METRIC_NAMES]
+    rows.append(["projection time [s]"] + [_fmt(c[2], 1) for c in cols])
+    lin = s.get("lining") or {}
+    rows += [[f"lining {k}", _fmt(v, 3)] + ["–"] * (len(cols) - 1) for k, v in lin.items() if not isinstance(v, dict)]
+    return _table(["metric", *(c[0] for c in cols)], rows)
+
+
+def _view_of(row: dict, scene, hm, s: dict, max_faces: int | None) -> str:
+    """results.view's fragment for a sweep row: the scene's mesh, its heightmap, the row's section bounds and
+    the TCP path (re-simulated: a sweep keeps no steps; left out when that fails)."""
+    from results import view as view_mod
+
+    tcp = axis = None
+    try:
+        from shotsim import Simulator
+        run = Simulator(scene).run(analysis.trajectory_of(row))
+        ok = np.asarray(run.valid, bool)
+        tcp, axis = np.asarray(run.tcp, np.float64)[ok], np.asarray(run.axis, np.float64)[ok]
+    except ValueError:
+        pass
+    data = {"kind": "simulate", "title": f"chosen set {row['run_id']}", "vertices": scene.vertices,
+            "faces": scene.faces, "thickness_m": np.asarray(hm, np.float64),
+            "section_bounds_m": {k: v for k, v in (s.get("section_bounds_m") or {}).items() if v},
+            "tcp": tcp, "axis": axis}
+    kw = {} if max_faces is None else {"max_faces": int(max_faces)}
+    return view_mod.view_fragment(data, include_plotlyjs=True, div_id="shotsim-3d", height_px=600, **kw)

@@ -17,7 +17,7 @@ from results import analysis
 from results.report import build_report
 from test_results import write_crafted
 
-GOAL = analysis.Goal(target_mean_cm=2.0, tol_cm=0.6, min_coverage=0.8)
+GOAL = analysis.Goal(target_mean_cm=2.0, tol_cm=0.6, min_coverage=0.8, part="3/3")
 CHECK = """<script>
 window.__errors = [];
 window.addEventListener('error', e => window.__errors.push(String(e.message || (e.target && e.target.tagName))), true);
@@ -37,7 +37,8 @@ def report(results_sweep, tmp_path_factory):
     crafted = write_crafted(d / "crafted")                  # a second dataset: zigzag rows, no mesh record
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("SHOTSIM_CACHE", results_sweep["cache"])
-        info = build_report([results_sweep["dir"], crafted], str(d / "report.html"), GOAL, top=5)
+        info = build_report([results_sweep["dir"], crafted], str(d / "report.html"), GOAL, top=5,
+                            view_max_faces=5000)              # small: quick in software GL
     return {"info": info, "path": d / "report.html", "html": (d / "report.html").read_text(),
             "dirs": [results_sweep["dir"], crafted]}
 
@@ -46,17 +47,30 @@ def test_report_is_self_contained(report):
     text, info = report["html"], report["info"]
     assert info["n_rows"] == 15
     imgs = re.findall(r'<img alt="([^"]*)" width="(\d+)" height="(\d+)" src="data:image/png;base64,([^"]+)">', text)
-    # 2 trade-offs; straight-circles: ranked, 3-D, wall, profile; zigzag-circles: ranked
-    assert len(imgs) == text.count("<img") == info["n_images"] == 7
+    # the answer's wall; the trade-offs; straight-circles: ranked, (3-D,) wall, profile; zigzag-circles: ranked
+    assert len(imgs) == text.count("<img") == info["n_images"] >= 7
     for alt, w, h, b64 in imgs:
         png = base64.b64decode(b64, validate=True)
         assert png[:8] == b"\x89PNG\r\n\x1a\n", alt
         assert (int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")) == (int(w), int(h))
-    for bad in ("http://", "https://", "<script", "<link", 'src="file', "url("):
-        assert bad not in text
-    for needle in ("Sweep definition", "Counts", "Best set per path type", "Plots", "Metric tables",
-                   html.escape(GOAL.describe())):
-        assert needle in text
+    # plotly.js (inlined) holds URL strings it never fetches: what must not point outside the page are the
+    # src/href attributes; the browser test below checks that nothing is fetched at all
+    markup = re.sub(r"(<script\b[^>]*>).*?</script>", r"\1</script>", text, flags=re.S)   # script bodies out
+    assert markup.count("<script") == text.count("<script") >= 2                          # plotly.js, the view
+    refs = re.findall(r'<[^>]*\s(?:src|href)\s*=\s*["\']([^"\']*)', markup)
+    assert refs and all(r.startswith("data:") or r.startswith("#") for r in refs), \
+        [r[:60] for r in refs if not r.startswith(("data:", "#"))]
+    assert "<link" not in text and "<iframe" not in text
+    heads = [f"<h2>{h}</h2>" for h in ("The answer", "Counts", "Best set per path type", "Plots", "Metric tables")]
+    at = [markup.index(h) for h in heads] + [markup.index("<summary><b>Sweep definition</b>")]
+    assert at == sorted(at), heads                                  # the answer first, the definition last
+    assert markup.index('<details id="sweep-definition">') < at[-1] < markup.rindex("</details>")
+    text = markup
+    assert html.escape(GOAL.describe()) in text
+    chosen = analysis.select(analysis.load(report["dirs"]), GOAL)["run_id"]
+    assert info["chosen"] == chosen and info["view"]
+    answer = text[at[0]:at[1]]
+    assert f"run_id {chosen}" in answer and answer.count("<img") == 1 and 'id="shotsim-3d"' in answer
     best = info["best"]
     assert best["straight-circles"]["run_id"] == analysis.select(analysis.load(report["dirs"]), GOAL)["run_id"]
     assert best["straight-circles"]["run_id"] in text
@@ -89,7 +103,7 @@ def test_chromium_loads_report_and_shows_images(report, tmp_path):
     assert m, r.stdout[-2000:]
     check = json.loads(html.unescape(m.group(1)))
     sizes = [[int(w), int(h)] for w, h in re.findall(r'<img alt="[^"]*" width="(\d+)" height="(\d+)"', report["html"])]
-    assert check == {"n": 7, "ok": 7, "sizes": sizes, "errors": []}
+    assert check == {"n": len(sizes), "ok": len(sizes), "sizes": sizes, "errors": []} and len(sizes) >= 7
 
     shot = tmp_path / "shot.png"
     r = _run_chromium(exe, tmp_path, "--window-size=1400,9000", f"--screenshot={shot}", report["path"].as_uri())
@@ -108,3 +122,32 @@ def test_chromium_loads_report_and_shows_images(report, tmp_path):
     px = img[sat > 0.35][::5]
     near = np.linalg.norm(px[:, None, :] - lut[None], axis=2).min(axis=1) < 0.03
     assert near.sum() > 2000, near.sum()
+
+
+def test_chromium_draws_the_reports_3d_view(report, tmp_path):
+    """The embedded view (test_view's check): WebGL canvases drawn, nothing fetched, a non-blank render with
+    the layer's viridis colours."""
+    import io
+
+    from PIL import Image
+
+    from test_view import CHECK as VIEW_CHECK, _viridis_level
+
+    exe = _chromium()
+    page = tmp_path / "view-check.html"
+    page.write_text(report["html"].replace("</body>", VIEW_CHECK + "</body>", 1))
+    cmd = [exe, "--headless", "--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader",
+           "--enable-unsafe-swiftshader", "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}",
+           "--window-size=1000,700", "--virtual-time-budget=3000", "--host-resolver-rules=MAP * ~NOTFOUND",
+           "--dump-dom", page.as_uri()]
+    dom = subprocess.run(cmd, capture_output=True, text=True, timeout=180).stdout
+    m = re.search(r'<pre id="check">(.*?)</pre>', dom, re.S)
+    assert m, f"the check script did not report (chromium output {len(dom)} chars)"
+    rep = json.loads(html.unescape(m.group(1)))
+    assert rep["errors"] == [] and rep["canvases"] and all(c[2] and c[0] > 100 for c in rep["canvases"])
+    assert [u for u in rep["fetched"] if not u.startswith(("data:", "blob:"))] == []
+    img = np.asarray(Image.open(io.BytesIO(base64.b64decode(rep["png"].split(",", 1)[1]))).convert("RGB"))
+    plot = img[60:, :640].reshape(-1, 3).astype(float)
+    assert plot.std() > 30 and len(np.unique(plot, axis=0)) > 500
+    level, lit = _viridis_level(plot)
+    assert lit.sum() > 5000 and (lit & (level >= 0.5)).sum() > 200     # the layer, thin to thick
