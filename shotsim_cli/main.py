@@ -48,9 +48,49 @@ class UsageError(Exception):
         self.prog = prog
 
 
+class HelpFormatter(argparse.HelpFormatter):
+    """One way to state a default in every help text: a trailing "(default: X)". Rewrites the older forms
+    "(default X)", "(...; default X)", "...; default X" and a choice marked "(default)"."""
+
+    def _expand_help(self, action):
+        text = super()._expand_help(action)
+        if "(default)" in text and action.default not in (None, argparse.SUPPRESS):
+            text = text.replace(" (default)", "") + f" (default: {action.default})"
+        text = re.sub(r"\(default (?!:)", "(default: ", text)
+        m = re.search(r"[;,]\s*default:?\s+(?!.*[;,]\s*default\b)(.*)$", text)
+        if m:
+            tail = m.group(1)
+            if tail.endswith(")") and tail.count(")") == tail.count("(") + 1:      # "(...; default X)"
+                text = f"{text[:m.start()]}) (default: {tail[:-1]})"
+            elif tail.count(")") == tail.count("("):                               # "...; default X"
+                text = f"{text[:m.start()]} (default: {tail})"
+        return text
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *a, **kw):
+        kw.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*a, **kw)
+
     def error(self, message):            # argparse would print the usage block too: keep it to one line
         raise UsageError(message, self.prog)
+
+
+def _subparsers(p: argparse.ArgumentParser):
+    """p and every parser under it (nested subcommands such as `sweep grid`)."""
+    yield p
+    for a in p._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            for c in a.choices.values():
+                yield from _subparsers(c)
+
+
+def add_verbose(p: argparse.ArgumentParser) -> None:
+    """`-v` after the subcommand too (default SUPPRESS: it never overwrites a `-v` given before it)."""
+    for q in _subparsers(p):
+        if "-v" not in q._option_string_actions:
+            q.add_argument("-v", "--verbose", action="count", default=argparse.SUPPRESS,
+                           help="more log output on stderr (repeat for more)")
 
 
 class _StderrHandler(logging.Handler):
@@ -112,6 +152,7 @@ def build_parser(argv) -> _Parser:
         p = sub.add_parser(name, help=help_text, description=help_text, allow_abbrev=False)
         if name == chosen:
             importlib.import_module(f"shotsim_cli.{module}").add_arguments(p)
+            add_verbose(p)
     return parser
 
 

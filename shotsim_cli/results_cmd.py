@@ -149,7 +149,7 @@ def _add_report(p):
     add_common(p)
     p.add_argument("--out", required=True, metavar="FILE.html", help="HTML page to write")
     p.add_argument("--top", type=int, default=20, metavar="N", help="rows per metric table (default %(default)s)")
-    p.add_argument("--title", default=None, help="page title")
+    p.add_argument("--title", default=None, metavar="TEXT", help="page title")
 
 
 SUBCOMMANDS = {

@@ -25,16 +25,16 @@ def add_arguments(p) -> None:
     e.add_argument("--plan", metavar="PLAN_DIR", help="plan.json whose tool and section base poses place the TCP "
                    "in the world frame for the log (the controller's tool and work object); default: base frame, "
                    "flange")
-    e.add_argument("--robot", default="irb6700", help="robot model for limits and kinematics (default: %(default)s)")
-    e.add_argument("--time-scale", type=float, default=1.0, help="robot seconds per wall second; 0 = as fast as "
+    e.add_argument("--robot", default="irb6700", metavar="NAME", help="robot model for limits and kinematics (default: %(default)s)")
+    e.add_argument("--time-scale", type=float, default=1.0, metavar="X", help="robot seconds per wall second; 0 = as fast as "
                    "possible (default: %(default)s)")
-    e.add_argument("--capacity", type=int, default=64, help="points buffered ahead (default: %(default)s)")
-    e.add_argument("--timeout", type=float, default=3600.0, help="stop after this many seconds (default: %(default)s)")
+    e.add_argument("--capacity", type=int, default=64, metavar="N", help="points buffered ahead (default: %(default)s)")
+    e.add_argument("--timeout", type=float, default=3600.0, metavar="S", help="stop after this many seconds (default: %(default)s)")
     e.add_argument("--serve", default="1", metavar="N|forever", help="jobs to serve before exiting: a count or "
                    "'forever'; a job ends with END_TRAJECTORY / STOP (native: BYE / STOP), not with a disconnect "
                    "(default: %(default)s)")
     e.add_argument("--state-port", type=int, metavar="PORT", help="simple-message: the state port publishing "
-                   "JOINT_POSITION and ROBOT_STATUS (server default: --port + 2, any free port with --port 0; "
+                   "JOINT_POSITION and ROBOT_STATUS (server: --port + 2 unless given, any free port with --port 0; "
                    "client: connect to it only when given; -1: none)")
     e.add_argument("--state-period", type=float, default=0.1, metavar="S", help="seconds between two state "
                    "publications (default: %(default)s)")

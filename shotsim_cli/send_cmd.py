@@ -6,6 +6,7 @@ the robot's joint limits and the jump bound before anything is sent. Shows a pro
 """
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 import time
@@ -18,19 +19,22 @@ def add_link_arguments(p, *, peer: str) -> None:
                    help="wire protocol (default: %(default)s; docs/protocol.md)")
     p.add_argument("--role", choices=("server", "client"), default="server",
                    help=f"server: wait for the {peer} to connect (default); client: connect to it")
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on / connect to (default: %(default)s; "
+    p.add_argument("--host", default="127.0.0.1", metavar="ADDR", help="address to listen on / connect to (default: %(default)s; "
                    "only loopback unless this says otherwise)")
-    p.add_argument("--port", type=int, default=11000, help="TCP port (default: %(default)s)")
+    p.add_argument("--port", type=int, default=11000, metavar="PORT", help="TCP port (default: %(default)s)")
 
 
 def add_arguments(p) -> None:
     p.add_argument("plan_dir", metavar="PLAN_DIR", help="directory with plan.json (or the plan.json file)")
     add_link_arguments(p, peer="controller")
-    p.add_argument("--batch", type=int, default=10, help="points per acknowledged batch, 1..50 (default: %(default)s)")
-    p.add_argument("--timeout", type=float, default=3600.0, help="give up after this many seconds (default: %(default)s)")
+    p.add_argument("--points-per-batch", dest="batch", type=int, default=10, metavar="N",
+                   help="points per acknowledged batch, 1..50 (default: %(default)s)")
+    p.add_argument("--batch", dest="batch", type=int, default=argparse.SUPPRESS, help=argparse.SUPPRESS)  # old name
+    p.add_argument("--timeout", type=float, default=3600.0, metavar="S",
+                   help="give up after this many seconds (default: %(default)s)")
     from robot_link.joint_plan import DEFAULT_MAX_JUMP_RAD
 
-    p.add_argument("--max-jump-deg", type=float, default=round(math.degrees(DEFAULT_MAX_JUMP_RAD), 6),
+    p.add_argument("--max-jump-deg", type=float, default=round(math.degrees(DEFAULT_MAX_JUMP_RAD), 6), metavar="DEG",
                    help="largest joint change between consecutive points, deg (default: %(default)s)")
     p.add_argument("--no-wait", action="store_true", help="finish when all points are acknowledged, without "
                    "waiting for their execution")

@@ -175,15 +175,15 @@ def add_grad_arguments(p) -> None:
     add_goal_arguments(p, title="goal of the objective (its mean penalty starts at T/2)", choose=False)
     p.add_argument("--starts", type=positive_int, default=8, metavar="N", help="starts optimised at once (default: 8)")
     p.add_argument("--steps", type=positive_int, default=12, metavar="K", help="optimiser iterations (default: 12)")
-    p.add_argument("--optimizer", choices=("adam", "lbfgs"), default="adam")
-    p.add_argument("--lr", type=float, default=0.2, help="adam learning rate in the box's logit space (default: 0.2)")
+    p.add_argument("--optimizer", choices=("adam", "lbfgs"), default="adam", help="optax optimiser (default: %(default)s)")
+    p.add_argument("--lr", type=float, default=0.2, metavar="RATE", help="adam learning rate in the box's logit space (default: 0.2)")
     p.add_argument("--from", dest="from_dir", metavar="GRID_DIR",
                    help="start from the best N rows of this grid dataset (default: random starts in the box)")
     p.add_argument("--box", action="append", metavar="NAME=LO:HI",
                    help="bounds of a free parameter (repeat; default: the Table 1/2 ranges of the path type)")
     p.add_argument("--fixed", action="append", metavar="NAME=VALUE",
                    help="a trajectory parameter held fixed (repeat; e.g. dt=0.2); with --from, the best row's")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default: 0)")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the random starts (default: 0)")
     p.add_argument("--phase-samples", type=positive_int, default=1, metavar="K",
                    help="pump phases per set: the objective is their mean; DIR/grad gets nstd_phase_mean/_max")
     add_mesh_arguments(p)

@@ -1,0 +1,105 @@
+"""One CLI style, checked on every subcommand's parser (nested ones such as `sweep grid` included): each
+option that takes a value names it with a metavar (or lists its choices) and has a help text; every help that
+states a default does so as "(default: ...)"; `-v` is accepted after the subcommand; renamed flags keep their
+old spelling as a hidden alias."""
+from __future__ import annotations
+
+import argparse
+import re
+
+import pytest
+
+from cli_util import call
+from shotsim_cli.main import COMMANDS, HelpFormatter, build_parser
+
+FLAG_ONLY = (argparse._HelpAction, argparse._VersionAction, argparse._StoreTrueAction, argparse._StoreFalseAction,
+             argparse._CountAction, argparse._StoreConstAction)
+
+
+def _tree(name, p):
+    yield name, p
+    for a in p._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            for k, c in a.choices.items():
+                yield from _tree(f"{name} {k}", c)
+
+
+def all_parsers():
+    for name in COMMANDS:
+        root = build_parser([name])
+        sub = next(a for a in root._actions if isinstance(a, argparse._SubParsersAction))
+        yield from _tree(name, sub.choices[name])
+
+
+def _value_options(p):
+    return [a for a in p._actions if a.option_strings and not isinstance(a, FLAG_ONLY)
+            and a.help != argparse.SUPPRESS]
+
+
+def style_problems(p) -> list[str]:
+    """What breaks the style in one parser (the help as printed, after HelpFormatter)."""
+    fmt = p._get_formatter()
+    bad = []
+    for a in _value_options(p):
+        flag = a.option_strings[-1]
+        if a.metavar is None and a.choices is None:
+            bad.append(f"{flag}: no metavar (argparse would print {a.dest.upper()})")
+        if not a.help:
+            bad.append(f"{flag}: no help")
+            continue
+        text = fmt._expand_help(a)
+        rest = re.sub(r"\(default: [^()]*(\([^()]*\)[^()]*)*\)", "", text)     # the "(default: ...)" parts
+        if re.search(r"\bdefault\b", rest):
+            bad.append(f"{flag}: default not as '(default: ...)': {text!r}")
+    return bad
+
+
+def test_every_subcommand_is_walked():
+    names = {n for n, _ in all_parsers()}
+    assert set(COMMANDS) <= names and {"sweep grid", "sweep grad", "robot emulate", "results table"} <= names
+
+
+@pytest.mark.parametrize("name", sorted({n for n, _ in all_parsers()}))
+def test_metavars_help_and_defaults(name):
+    p = dict(all_parsers())[name]
+    assert style_problems(p) == []
+
+
+def test_the_check_catches_each_fault():
+    p = argparse.ArgumentParser(formatter_class=HelpFormatter)
+    p.add_argument("--max-jump-deg", type=float, default=5.0, help="largest step, deg (default: %(default)s)")
+    p.add_argument("--tol", metavar="T", default=1, help="tolerance (default %(default)s)")      # rewritten
+    p.add_argument("--cell", metavar="F", help="cell (planner.cell; default: the robot's)")     # rewritten
+    p.add_argument("--n", metavar="N", help="sets (the default is the grid's)")                 # not rewritten
+    p.add_argument("--m", metavar="M")
+    assert style_problems(p) == [
+        "--max-jump-deg: no metavar (argparse would print MAX_JUMP_DEG)",
+        "--n: default not as '(default: ...)': \"sets (the default is the grid's)\"",
+        "--m: no help"]
+    fmt = p._get_formatter()
+    tol, cell = p._actions[2], p._actions[3]
+    assert fmt._expand_help(tol) == "tolerance (default: 1)"
+    assert fmt._expand_help(cell) == "cell (planner.cell) (default: the robot's)"
+
+
+@pytest.mark.parametrize("argv", [["tunnel", "--help", "-v"], ["sweep", "grid", "-v", "--help"],
+                                  ["robot", "emulate", "-v", "--help"]])
+def test_verbose_after_the_subcommand(argv):
+    rc, out, err = call(argv)
+    assert rc == 0 and "-v, --verbose" in out, err
+
+
+def test_verbose_before_and_after_count():
+    for argv, want in ((["tunnel"], 0), (["-v", "tunnel"], 1), (["tunnel", "-v"], 1), (["-v", "-v", "tunnel"], 2)):
+        args = build_parser(argv).parse_args(argv + ["--out", "x.ply"])
+        assert args.verbose == want, argv
+
+
+def test_send_batch_is_points_per_batch_with_the_old_name_hidden():
+    argv = ["send", "PLAN"]
+    p = build_parser(argv)
+    assert p.parse_args(argv + ["--points-per-batch", "7"]).batch == 7
+    assert p.parse_args(argv + ["--batch", "5"]).batch == 5
+    assert p.parse_args(argv).batch == 10
+    rc, out, _ = call(["send", "--help"])
+    assert rc == 0 and "--points-per-batch N" in out and "--batch" not in out
