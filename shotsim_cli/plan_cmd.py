@@ -16,7 +16,10 @@ path): one `shotsim: error:` line, exit 2.
 """
 from __future__ import annotations
 
+import functools
+import json
 import os
+import sys
 import time
 
 from shotsim_cli.args import add_goal_arguments, add_mesh_arguments, check_out_dir, goal_from_args, positive_int
@@ -48,6 +51,8 @@ def add_arguments(p) -> None:
     p.add_argument("--min-wrist-z", type=float, default=None, metavar="Z",
                    help="§3.5 rule: keep the wrist centre above this WRF height, m (default: off)")
     p.add_argument("--no-collisions", action="store_true", help="skip the collision checks (coal)")
+    p.add_argument("--json", action="store_true", help="print a JSON summary on stdout and nothing else there "
+                   "(the progress lines go to stderr)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory (created)")
 
 
@@ -73,6 +78,7 @@ def run(args) -> int:
         raise ValueError("--breaks needs --search optimal (the report's DFS uses linear moves only)")
     check_out_dir(args.out)
     traj, source, sweep_dir = _trajectory(args)
+    say = functools.partial(print, file=sys.stderr) if args.json else print
 
     import dataclasses
 
@@ -95,9 +101,9 @@ def run(args) -> int:
         scene = scene_for(sweep_dir)
         info = {"source": f"sweep {sweep_dir}", "sha256": scene.mesh_sha256}
     else:
-        scene, info = load_scene_for(args.mesh, args.units, say=print)
-    print(f"plan     {traj.describe()} ({source})")
-    print(f"robot    {robot.name}, car at y {cell.car_y:.3f} m, {args.sections} section(s), search {args.search}")
+        scene, info = load_scene_for(args.mesh, args.units, say=say)
+    say(f"plan     {traj.describe()} ({source})")
+    say(f"robot    {robot.name}, car at y {cell.car_y:.3f} m, {args.sections} section(s), search {args.search}")
     timings: dict = {}
     t0 = time.perf_counter()
     sections = plan_sections(scene, traj, robot, cell, sections=args.sections, increment=args.increment,
@@ -111,11 +117,17 @@ def run(args) -> int:
     timings = plan["timings_s"]
     s = plan["search"]
     n_unreach = len(plan["unreachable"])
-    print(f"targets  {len(plan['targets'])} ({sum(t['motion'] == 'linear' for t in plan['targets'])} linear), "
+    say(f"targets  {len(plan['targets'])} ({sum(t['motion'] == 'linear' for t in plan['targets'])} linear), "
           f"unreachable positions {n_unreach}, reconfiguration breaks {s['joint_moves']}")
-    print(f"search   {s['method']}: cost {s['cost']:.4g} ({s['cost_name']}), joint travel {s['travel_rad']:.3f} rad, "
+    say(f"search   {s['method']}: cost {s['cost']:.4g} ({s['cost_name']}), joint travel {s['travel_rad']:.3f} rad, "
           f"path time {s['time_s']:.1f} s, search {s['seconds']:.3f} s")
-    print("timings  " + ", ".join(f"{k} {v:.2f} s" for k, v in timings.items())
+    say("timings  " + ", ".join(f"{k} {v:.2f} s" for k, v in timings.items())
           + f" (planning {t1 - t0:.2f} s)")
-    print(f"outputs  {os.path.abspath(args.out)}: {', '.join(PLAN_FILES)}")
+    say(f"outputs  {os.path.abspath(args.out)}: {', '.join(PLAN_FILES)}")
+    if args.json:
+        print(json.dumps({"out": os.path.abspath(args.out), "files": list(PLAN_FILES), "source": source,
+                          "params": plan["params"], "robot": robot.name, "car_y": cell.car_y,
+                          "targets": len(plan["targets"]),
+                          "linear": sum(t["motion"] == "linear" for t in plan["targets"]),
+                          "unreachable": n_unreach, "search": s, "timings_s": timings}))
     return 0

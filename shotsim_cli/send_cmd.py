@@ -42,6 +42,7 @@ def add_arguments(p) -> None:
                    "(JOINT_POSITION, ROBOT_STATUS topics; abb_driver: 11002) to follow execution on; with --role "
                    "server the port to listen on for it. Without it the send ends when END_TRAJECTORY is "
                    "acknowledged")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout (and nothing else there)")
 
 
 class Bar:
@@ -93,6 +94,13 @@ def run(args) -> int:
         bar.end()
     observed = args.protocol == "native" or sender.state_port is not None
     executed = f"{s.executed + 1} executed" if observed else "execution not followed (no --state-port)"
+    wall = time.monotonic() - t0
+    if args.json:
+        import json
+        print(json.dumps({"plan_id": plan.plan_id, "protocol": args.protocol, "points": s.points,
+                          "acked": s.acked + 1, "executed": s.executed + 1 if observed else None,
+                          "batches": s.batches, "reconnects": s.reconnects, "wall_s": round(wall, 3)}))
+        return 0
     print(f"sent {s.acked + 1}/{s.points} points acknowledged, {executed}, {s.batches} batches, "
-          f"{s.reconnects} reconnects, {time.monotonic() - t0:.1f} s")
+          f"{s.reconnects} reconnects, {wall:.1f} s")
     return 0

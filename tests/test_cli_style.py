@@ -103,3 +103,28 @@ def test_send_batch_is_points_per_batch_with_the_old_name_hidden():
     assert p.parse_args(argv).batch == 10
     rc, out, _ = call(["send", "--help"])
     assert rc == 0 and "--points-per-batch N" in out and "--batch" not in out
+
+
+def test_send_json_summary(tmp_path):
+    """`shotsim send --json` against `shotsim robot emulate` (subprocess): stdout is exactly one JSON object
+    whose counts match the plan; --points-per-batch 7 gives ceil(36 / 7) batches."""
+    import json
+    import subprocess
+    import sys
+
+    from test_link import PLAN_PATH
+
+    proc = subprocess.Popen([sys.executable, "-m", "shotsim_cli.main", "robot", "emulate", "--port", "0",
+                             "--time-scale", "0", "--timeout", "60"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        port = int(proc.stderr.readline().rsplit(":", 1)[1])
+        rc, out, err = call(["send", PLAN_PATH, "--role", "client", "--port", port, "--points-per-batch", 7,
+                             "--json"])
+        proc.communicate(timeout=30)
+    finally:
+        proc.kill() if proc.poll() is None else None
+    assert rc == 0, err
+    s = json.loads(out)
+    assert s["points"] == s["acked"] == s["executed"] == 36 and s["protocol"] == "native"
+    assert s["batches"] == 6 and s["reconnects"] == 0

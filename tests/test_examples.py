@@ -71,9 +71,12 @@ def test_cell_json_is_the_plans_cell(coarse_mesh, work):  # noqa: F811
     assert load_cell(str(EX / "cell.json")).to_dict() == cell      # every key, nothing unknown
     out = work / "plan"
     rc, stdout, err = call(["plan", "--params", EX / "params.json", "--cell", EX / "cell.json",
-                            "--mesh", coarse_mesh[0], "--breaks", 100, "--out", out])
+                            "--mesh", coarse_mesh[0], "--breaks", 100, "--out", out, "--json"])
     assert rc == 0, err
     plan = json.loads((out / "plan.json").read_text())
+    summary = json.loads(stdout)                                      # --json: stdout is one JSON object
+    assert summary["targets"] == len(plan["targets"]) and summary["unreachable"] == 0
+    assert summary["params"] == plan["params"] and summary["car_y"] == cell["car_y"]
     assert plan["cell"] == cell and plan["robot"] == cell["robot"]
     assert plan["sections"][0]["car_y"] == cell["car_y"]             # the file's car position was used
     assert len(plan["targets"]) > 100 and plan["unreachable"] == []
