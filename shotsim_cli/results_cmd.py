@@ -109,6 +109,10 @@ def run_report(args) -> int:
 
     analysis, goal, _ = _load(args)
     r = build_report(args.dirs, args.out, goal, where=where_of(args), top=args.top, title=args.title)
+    if args.json:
+        import json
+        print(json.dumps(r, default=str))
+        return 0
     print(f"report   {r['n_rows']} sets, {r['n_images']} images, {r['wall_s']:.1f} s -> {args.out}")
     for p, b in r["best"].items():
         print(f"best     {p}: " + (b if isinstance(b, str) else
@@ -150,6 +154,8 @@ def _add_report(p):
     p.add_argument("--out", required=True, metavar="FILE.html", help="HTML page to write")
     p.add_argument("--top", type=int, default=20, metavar="N", help="rows per metric table (default %(default)s)")
     p.add_argument("--title", default=None, metavar="TEXT", help="page title")
+    p.add_argument("--json", action="store_true", help="print the summary (rows, images, the chosen and best sets) "
+                   "as JSON only")
 
 
 SUBCOMMANDS = {

@@ -128,3 +128,17 @@ def test_send_json_summary(tmp_path):
     s = json.loads(out)
     assert s["points"] == s["acked"] == s["executed"] == 36 and s["protocol"] == "native"
     assert s["batches"] == 6 and s["reconnects"] == 0
+
+
+def test_results_report_json_summary(results_sweep, tmp_path, monkeypatch):
+    """`shotsim results report --json`: stdout is one JSON object naming the page, its rows and the chosen set."""
+    import json
+
+    monkeypatch.setenv("SHOTSIM_CACHE", results_sweep["cache"])
+    out = tmp_path / "r.html"
+    rc, stdout, err = call(["results", "report", results_sweep["dir"], "--out", out, "--part", "3/3",
+                            "--target-mean-cm", "none", "--min-coverage", "none", "--json"])
+    assert rc == 0, err
+    s = json.loads(stdout)
+    assert s["path"] == str(out) and out.is_file() and s["n_rows"] == 8
+    assert s["chosen"] == s["best"]["straight-circles"]["run_id"] and s["chosen"] in out.read_text()
