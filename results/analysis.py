@@ -6,10 +6,15 @@ docs/sweeps.md). `load(dirs)` reads one or several into one pyarrow Table: every
 extra columns, e.g. from gradient sweeps, are kept; a column missing from a shard is null there) plus
 
 - `dataset` (string): the directory the row came from;
-- `advance_m_per_min` (float64, m/min): the advance rate along the tunnel, `advance_rate_m_per_min`.
+- `advance_m_per_min` (float64, m/min): the advance rate along the tunnel. Rows of dataset format 2 store it
+  (the lining's increment / projection time x 60, sweeps.lining); for older rows it is computed as section
+  width / projection time x 60 (`advance_rate_m_per_min`: sections side by side, the increment = the width).
 
 Metric names are the SPEC §11 columns. A goal metric given without suffix (`nstd`, `mean_cm`, ...) is read
-for the chosen section part: "3/3" (whole section, unsuffixed columns), "2/3" (`_2_3`) or "1/3" (`_1_3`).
+for the chosen part: "lining" (the default: the steady-state lining of a run of sections at the row's chosen
+increment, the `lining_*` columns, docs/lining.md), or one section: "3/3" (whole section, unsuffixed
+columns), "2/3" (`_2_3`) or "1/3" (`_1_3`). A dataset without the lining columns (written before them)
+cannot be ranked by the lining: `LiningMissingError`, which says to rerun the sweep or to pick a section part.
 
 The product reads with pyarrow only; DuckDB works on the same files (`read_parquet('DIR/metrics/*.parquet')`).
 """
@@ -34,11 +39,18 @@ ADVANCE_COLUMN = "advance_m_per_min"
 DATASET_COLUMN = "dataset"
 PARAM_NAMES = tuple(f.name for f in dataclasses.fields(Trajectory))
 PART_SUFFIX = {name: suffix for name, suffix, _ in PARTS}       # "1/3" -> "_1_3", "3/3" -> ""
+LINING = "lining"                                                # the part of the lining columns
+GOAL_PARTS = (LINING,) + tuple(PART_SUFFIX)
+LINING_METRICS = {m: "lining_" + m for m in METRIC_NAMES}        # mean_cm -> lining_mean_cm, ...
 _OPS = ("<=", ">=", "!=", "==", "<", ">", "=")
 
 
 class NoMatchError(DatasetError):
     """No row meets the constraints of a goal."""
+
+
+class LiningMissingError(DatasetError):
+    """Rows without the lining columns (a dataset written before them) asked to be ranked by the lining."""
 
 
 def advance_rate_m_per_min(section_width_m, projection_time_s):
@@ -90,11 +102,14 @@ def load(dirs, where=()) -> pa.Table:
     for need in ("run_id", "path", "section_width_m", "projection_time_s"):
         if need not in table.column_names:
             raise DatasetError(f"{dirs[0]}: not a sweep dataset (no {need} column)")
-    adv = advance_rate_m_per_min(table["section_width_m"].to_numpy(zero_copy_only=False),
-                                 table["projection_time_s"].to_numpy(zero_copy_only=False))
-    if ADVANCE_COLUMN in table.column_names:
+    adv = np.atleast_1d(advance_rate_m_per_min(table["section_width_m"].to_numpy(zero_copy_only=False),
+                                               table["projection_time_s"].to_numpy(zero_copy_only=False)))
+    if ADVANCE_COLUMN in table.column_names:                 # stored (format 2): the lining's; else the width's
+        stored = table[ADVANCE_COLUMN]
+        keep = ~np.asarray(pc.is_null(stored).to_numpy(zero_copy_only=False), bool)
+        adv = np.where(keep, stored.cast(pa.float64()).to_numpy(zero_copy_only=False), adv)
         table = table.drop_columns([ADVANCE_COLUMN])
-    table = table.append_column(ADVANCE_COLUMN, pa.array(np.atleast_1d(adv), pa.float64()))
+    table = table.append_column(ADVANCE_COLUMN, pa.array(adv, pa.float64()))
     return filter_rows(table, where)
 
 
@@ -144,10 +159,31 @@ def filter_rows(table: pa.Table, where=()) -> pa.Table:
 
 
 def metric_column(metric: str, part: str = "3/3") -> str:
-    """Column of a metric for a section part: ('nstd', '1/3') -> 'nstd_1_3'; other names pass through."""
+    """Column of a metric for a part: ('nstd', '1/3') -> 'nstd_1_3', ('nstd', 'lining') -> 'lining_nstd';
+    other names pass through."""
+    if part == LINING:
+        return LINING_METRICS.get(metric, metric)
     if part not in PART_SUFFIX:
-        raise DatasetError(f"part must be one of {', '.join(PART_SUFFIX)}, got {part!r}")
+        raise DatasetError(f"part must be one of {', '.join(GOAL_PARTS)}, got {part!r}")
     return metric + PART_SUFFIX[part] if metric in METRIC_NAMES else metric
+
+
+def check_lining(table: pa.Table, column: str = "lining_nstd") -> None:
+    """LiningMissingError (one line) unless every row has the lining column `column` (NaN is fine: a set
+    that deposits nothing; null or absent means a dataset written before the lining columns)."""
+    if column in table.column_names and table[column].null_count == 0:
+        return
+    if column in table.column_names and DATASET_COLUMN in table.column_names:
+        nulls = np.asarray(pc.is_null(table[column]).to_numpy(zero_copy_only=False), bool)
+        dirs = sorted(set(np.asarray(table[DATASET_COLUMN].to_pylist(), dtype=object)[nulls].tolist()))
+    elif DATASET_COLUMN in table.column_names:
+        dirs = sorted(set(table[DATASET_COLUMN].to_pylist()))
+    else:
+        dirs = []
+    where = ", ".join(map(str, dirs)) or "the dataset"
+    raise LiningMissingError(f"{where}: no lining columns ({column}; a dataset written before the lining "
+                             "metrics): rerun the sweep into a new --out to get them, or rank one section with "
+                             "--part 3/3")
 
 
 def values(table: pa.Table, name: str) -> np.ndarray:
@@ -174,18 +210,19 @@ def rank(table: pa.Table, metric: str = "nstd", *, part: str = "3/3", descending
 class Goal:
     """What `select` looks for (the report's example is the default): among rows whose mean thickness is
     within `tol_cm` of `target_mean_cm` (cm) and whose coverage is at least `min_coverage`, the one whose
-    `metric` is smallest, or closest to `target` when given. Every metric is read for `part` (1/3, 2/3,
-    3/3). None switches a constraint off (so does tol_cm = inf)."""
+    `metric` is smallest, or closest to `target` when given. Every metric is read for `part`: "lining" (the
+    default: the lining_* columns, the steady-state lining at each row's chosen increment) or a part of
+    the single section (1/3, 2/3, 3/3). None switches a constraint off (so does tol_cm = inf)."""
 
     target_mean_cm: float | None = 5.0
     tol_cm: float = 0.5
     min_coverage: float | None = 0.9
     metric: str = "nstd"
     target: float | None = None
-    part: str = "3/3"
+    part: str = LINING
 
     def describe(self) -> str:
-        sfx = "" if self.part == "3/3" else f" ({self.part})"
+        sfx = {"3/3": " (one section)", LINING: " (lining)"}.get(self.part, f" (one section, {self.part})")
         out = []
         if self.target_mean_cm is not None:
             out.append(f"mean {self.target_mean_cm:g} ± {self.tol_cm:g} cm")
@@ -195,7 +232,10 @@ class Goal:
         return ", ".join(out + [aim]) + sfx
 
     def score(self, table: pa.Table) -> np.ndarray:
-        """(n,) float: the value minimised (|metric - target| or the metric); NaN where undefined."""
+        """(n,) float: the value minimised (|metric - target| or the metric); NaN where undefined.
+        LiningMissingError when the goal reads the lining and a row has no lining columns."""
+        if self.part == LINING:
+            check_lining(table)
         v = values(table, metric_column(self.metric, self.part))
         return v if self.target is None else np.abs(v - float(self.target))
 
@@ -218,6 +258,30 @@ def candidates(table: pa.Table, goal: Goal = Goal()) -> pa.Table:
     return table.take(pa.array(order, pa.int64()))
 
 
+def _closest_miss(table: pa.Table, goal: Goal) -> str:
+    """By how much the row that misses the goal least misses each constraint (mean miss / target +
+    coverage miss, as shotsim.lining.choose_increment), e.g. 'closest: run_id r1 misses the mean by 0.82 cm
+    (5.00 ± 0.5), coverage by 0.031'; '' when the goal has no constraint or no row a finite score."""
+    n = table.num_rows
+    mean_gap, cov_gap = np.zeros(n), np.zeros(n)
+    if goal.target_mean_cm is not None:
+        mean = values(table, metric_column("mean_cm", goal.part))
+        mean_gap = np.maximum(np.abs(mean - goal.target_mean_cm) - goal.tol_cm, 0.0)
+    if goal.min_coverage is not None:
+        cov_gap = np.maximum(goal.min_coverage - values(table, metric_column("coverage", goal.part)), 0.0)
+    miss = mean_gap / (goal.target_mean_cm or 1.0) + cov_gap
+    ok = np.isfinite(miss) & np.isfinite(goal.score(table))
+    if not ok.any() or (goal.target_mean_cm is None and goal.min_coverage is None):
+        return ""
+    i = int(np.flatnonzero(ok)[np.argmin(miss[ok])])
+    bits = []
+    if goal.target_mean_cm is not None:
+        bits.append(f"the mean by {mean_gap[i]:.2f} cm")
+    if goal.min_coverage is not None:
+        bits.append(f"coverage by {cov_gap[i]:.3f}")
+    return f"closest: {table['run_id'][i].as_py()} misses " + ", ".join(bits)
+
+
 def _why_none(table: pa.Table, goal: Goal) -> str:
     n = table.num_rows
     bits = [f"{n} rows"]
@@ -235,7 +299,8 @@ def _why_none(table: pa.Table, goal: Goal) -> str:
         fin = cov[np.isfinite(cov)]
         bits.append(f"{int((cov >= goal.min_coverage - 1e-12).sum())} with coverage ≥ {goal.min_coverage:g}"
                     + (f" (max {fin.max():.3f})" if fin.size else ""))
-    return "; ".join(bits)
+    closest = _closest_miss(table, goal)
+    return "; ".join(bits + ([closest] if closest else []))
 
 
 def select(table: pa.Table, goal: Goal = Goal(), where=()) -> dict:
@@ -277,8 +342,9 @@ def _f(v):
 def summary(row: dict, goal: Goal | None = None) -> dict:
     """A row as a metrics.json-shaped dict: `params` (every Trajectory field, the format `shotsim simulate
     --params` reads), `sections` {"1/3", "2/3", "3/3"} x {mean_cm, std_cm, nstd, max_cm, coverage},
-    projection_time_s, section_width_m, section_y_lo_m, section_y_hi_m, section_bounds_m (per part), advance_m_per_min, steps, run_id, dataset,
-    mesh_sha256, and `goal` (its description) when given. Non-finite numbers become None."""
+    projection_time_s, section_width_m, section_y_lo_m, section_y_hi_m, section_bounds_m (per part),
+    advance_m_per_min, steps, `lining` (`lining_of`: the chosen increment and the lining metrics, or None),
+    run_id, dataset, mesh_sha256, and `goal` (its description) when given. Non-finite numbers become None."""
     from shotsim.metrics import part_bounds
 
     lo, hi = _f(row.get("section_y_lo_m")), _f(row.get("section_y_hi_m"))
@@ -294,12 +360,24 @@ def summary(row: dict, goal: Goal | None = None) -> dict:
         "section_bounds_m": bounds,
         ADVANCE_COLUMN: _f(row.get(ADVANCE_COLUMN)),
         "steps": None if row.get("steps") is None else int(row["steps"]),
+        "lining": lining_of(row),
         "run_id": row.get("run_id"),
         "dataset": row.get(DATASET_COLUMN),
         "mesh_sha256": row.get("mesh_sha256"),
     }
     if goal is not None:
         out["goal"] = goal.describe()
+    return out
+
+
+def lining_of(row: dict) -> dict | None:
+    """The row's lining object as simulate's metrics.json writes it: increment_m, mean_cm, std_cm, nstd,
+    max_cm, coverage, advance_m_per_min (non-finite -> None); None for a row without lining columns."""
+    if row.get("lining_nstd", None) is None and row.get("increment_m") is None:
+        return None
+    out = {"increment_m": _f(row.get("increment_m"))}
+    out.update({m: _f(row.get(c)) for m, c in LINING_METRICS.items()})
+    out[ADVANCE_COLUMN] = _f(row.get(ADVANCE_COLUMN))
     return out
 
 

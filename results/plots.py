@@ -10,6 +10,9 @@ Kinds (`KINDS`, the `shotsim results plot --kind` values):
 - `profile`:   Figures 5.6, 5.7: thickness along the section middle (`results.render.render_profile_png`).
 - `tradeoff`:  normalised std against projection time (or advance rate): every set, the sets meeting the
                goal's constraints, their Pareto front and the chosen set.
+- `pareto`:    the lining's normalised std against the advance rate (m/min, one increment per projection):
+               every set at its chosen increment, the sets meeting the goal on the lining, their Pareto
+               front (faster and more uniform) and the chosen set with its increment.
 """
 from __future__ import annotations
 
@@ -19,9 +22,9 @@ import pyarrow as pa
 from results import analysis
 from results.render import new_figure, render_heightmap_png, render_profile_png, save_png
 
-KINDS = ("ranked", "params3d", "heightmap", "profile", "tradeoff")
+KINDS = ("ranked", "params3d", "heightmap", "profile", "tradeoff", "pareto")
 SIZES = {"ranked": (1600, 1000), "params3d": (1200, 1000), "heightmap": (1600, 900), "profile": (1200, 500),
-         "tradeoff": (1200, 800)}
+         "tradeoff": (1200, 800), "pareto": (1200, 800)}
 TRADEOFF_X = {"projection_time_s": "projection time [s]",
               analysis.ADVANCE_COLUMN: "advance rate along the tunnel [m/min]"}
 _PATH_COLORS = {"straight": "tab:blue", "straight-circles": "tab:orange", "zigzag": "tab:green",
@@ -37,7 +40,8 @@ def varied_parameters(table: pa.Table) -> list[str]:
 def _label(col: str) -> str:
     units = {"speed": "m/s", "radius": "m", "frequency": "1/m", "h_dist": "m", "v_dist": "m", "y0": "m",
              "z_start": "m", "dt": "s", "period": "s", "flow_high": "L/s", "phase": "s", "mean_cm": "cm",
-             "std_cm": "cm", "max_cm": "cm", "projection_time_s": "s", analysis.ADVANCE_COLUMN: "m/min"}
+             "std_cm": "cm", "max_cm": "cm", "projection_time_s": "s", analysis.ADVANCE_COLUMN: "m/min",
+             "increment_m": "m", "lining_mean_cm": "cm", "lining_std_cm": "cm", "lining_max_cm": "cm"}
     base = col
     for sfx in ("_1_3", "_2_3"):
         if col.endswith(sfx):
@@ -56,7 +60,7 @@ def plot_ranked(path, table: pa.Table, *, metric: str = "nstd", part: str = "3/3
         raise analysis.DatasetError(f"ranked: no row has a finite {analysis.metric_column(metric, part)}")
     if columns is None:
         columns = varied_parameters(table)
-        for m in ("mean_cm", "nstd", "coverage", metric):
+        for m in ("mean_cm", "nstd", "coverage", metric) + (("increment_m",) if part == analysis.LINING else ()):
             c = analysis.metric_column(m, part)
             if c not in columns:
                 columns.append(c)
@@ -206,6 +210,24 @@ def plot_tradeoff(path, table: pa.Table, goal: analysis.Goal = analysis.Goal(), 
             "chosen_run_id": chosen}
 
 
+def plot_pareto(path, table: pa.Table, goal: analysis.Goal = analysis.Goal(), *, size_px=SIZES["pareto"],
+                title: str | None = None) -> dict:
+    """The lining's trade-off: lining nstd (the goal's metric read for the lining, whatever its part)
+    against the advance rate (m/min = increment / projection time x 60) of every set at its chosen
+    increment, the sets meeting the goal on the lining, their Pareto front and the chosen set (star).
+    Returns plot_tradeoff's dict plus "chosen_increment_m". LiningMissingError for rows without the lining."""
+    import dataclasses
+
+    g = dataclasses.replace(goal, part=analysis.LINING)
+    g.score(table)                                      # LiningMissingError: one clear line
+    cand = analysis.candidates(table, g)
+    inc = float(cand["increment_m"][0].as_py()) if cand.num_rows else None
+    head = f"lining {g.metric} against advance rate"
+    title = title or (f"{head}: chosen Δy {inc:.2f} m" if inc is not None else f"{head}: no set meets the goal")
+    info = plot_tradeoff(path, table, g, x=analysis.ADVANCE_COLUMN, size_px=size_px, title=title)
+    return {**info, "chosen_increment_m": inc}
+
+
 def plot(kind: str, out_png: str, table: pa.Table, goal: analysis.Goal = analysis.Goal(), *, scene=None,
          row: dict | None = None, heightmap_m=None, size_px=None, **kw) -> dict:
     """One picture of a loaded dataset by kind (see KINDS). For heightmap/profile the chosen row is
@@ -229,6 +251,8 @@ def plot(kind: str, out_png: str, table: pa.Table, goal: analysis.Goal = analysi
         return plot_params3d(out_png, table, part=goal.part, size_px=size_px, **kw)
     if kind == "tradeoff":
         return plot_tradeoff(out_png, table, goal, size_px=size_px, **kw)
+    if kind == "pareto":
+        return plot_pareto(out_png, table, goal, size_px=size_px, **kw)
     row = row if row is not None else analysis.select(table, goal)
     if heightmap_m is None:
         scene, heightmap_m, _ = analysis.heightmap_of(row, scene)

@@ -72,6 +72,9 @@ def best_table(best: dict) -> str:
     sums = {p: analysis.summary(best[p]) for p in paths}
     varied = [n for n in analysis.PARAM_NAMES if n != "path"]
     rows = [[n] + [_fmt(sums[p]["params"][n], 4) for p in paths] for n in varied]
+    for key, label in (("increment_m", "lining increment [m]"),) + tuple((m, f"lining {m}")
+                                                                       for m in analysis.METRIC_NAMES):
+        rows.append([label] + [_fmt((sums[p]["lining"] or {}).get(key), 3) for p in paths])
     for part in ("1/3", "2/3", "3/3"):
         for m in analysis.METRIC_NAMES:
             rows.append([f"{m} {part}"] + [_fmt(sums[p]["sections"][part][m], 3) for p in paths])
@@ -89,6 +92,8 @@ def ranked_table(table, goal: analysis.Goal, top: int) -> str:
         return '<p class="note">no row meets the constraints</p>'
     params = plots.varied_parameters(table) or ["speed"]
     mets = [analysis.metric_column(m, goal.part) for m in analysis.METRIC_NAMES]
+    if goal.part == analysis.LINING:
+        mets = ["increment_m", *mets]
     cols = ["path", *params, *mets, "projection_time_s", analysis.ADVANCE_COLUMN, "run_id"]
     cols = [c for c in dict.fromkeys(cols) if c in cand.column_names]
     rows = [[i + 1] + [_fmt(r[c], 3) for c in cols] for i, r in enumerate(cand.to_pylist())]
@@ -193,7 +198,9 @@ def best_html(best: dict) -> str:
     out = ["<h2>Best set per path type</h2>"]
     out += [f'<p class="note">{esc(p)}: {esc(r)}</p>' for p, r in best.items() if isinstance(r, str)]
     out += [best_table(best),
-            '<p class="note">advance rate = section width / projection time × 60 (m/min along the tunnel).</p>']
+            '<p class="note">lining: the steady-state layer of a run of sections at the chosen increment '
+            '(docs/lining.md); advance rate = increment / projection time × 60 (m/min along the tunnel; for a '
+            'dataset without the lining columns, section width / projection time × 60).</p>']
     return "\n".join(out)
 
 
@@ -214,6 +221,11 @@ def plots_html(table, goal: analysis.Goal, best: dict, maps: dict, top: int) -> 
             out.append(img_tag(png, alt))
             n_img += 1
 
+        out.append("<h3>The lining: uniformity against advance rate</h3>")
+        if analysis.LINING_METRICS["nstd"] in table.column_names and table["lining_nstd"].null_count == 0:
+            picture("pareto", "lining nstd against advance rate", table=table, goal=goal)
+        else:
+            out.append('<p class="note">no lining columns in these datasets (rerun the sweep to get them)</p>')
         out.append("<h3>Trade-off: uniformity against time</h3>")
         picture("tradeoff", "nstd against projection time", table=table, goal=goal, x="projection_time_s")
         picture("tradeoff", "nstd against advance rate", table=table, goal=goal, x=analysis.ADVANCE_COLUMN)

@@ -32,7 +32,7 @@ import numpy as np
 from shotsim.metrics import METRIC_NAMES, section_bounds
 from shotsim.model import GROUND_TOL_M
 
-DEFAULT_CELL_M = 0.03      # raster cell (m of arc and m along y); 0.02-0.04 m agree within 0.003 nstd
+DEFAULT_CELL_M = 0.03      # raster cell (m of arc and m along y); 0.02-0.04 m agree within 0.003 nstd (9 cm^2 faces)
 DEFAULT_EDGE_M = 0.01      # soft ends of the period window (m)
 INCREMENT_MIN_M = 0.10     # default increment grid: 0.10, 0.15, ... up to the section width
 INCREMENT_STEP_M = 0.05
@@ -111,16 +111,26 @@ def face_chart_sy(dev, lay):
     return s, np.asarray(dev.face_y, np.float64), above
 
 
+def raster_cell(s, y, above) -> float:
+    """The default raster cell (m): DEFAULT_CELL_M, or 0.9 x the faces' mean spacing where the mesh is
+    coarser (so that every raster node receives some face: on a mesh of 40 cm^2 faces a 3 cm raster would
+    leave holes that read as 0). s, y (nf,) chart coordinates, above (nf,) bool (face_chart_sy)."""
+    n = max(int(np.count_nonzero(above)), 1)
+    area = (float(np.ptp(s[above])) if n > 1 else 0.0) * (float(np.ptp(y[above])) if n > 1 else 0.0) / n
+    return max(DEFAULT_CELL_M, round(0.9 * math.sqrt(max(area, 0.0)), 4))
+
+
 def lining_plan(dev, lay, increments=None, *, box=None, centre_m: float | None = None, reach_m: float | None = None,
-                cell_m: float = DEFAULT_CELL_M, edge_m: float = DEFAULT_EDGE_M,
+                cell_m: float | None = None, edge_m: float = DEFAULT_EDGE_M,
                 slack_m: float = GRID_SLACK_M) -> LiningPlan:
     """The static structure of the lining on a prepared scene (dev: DeviceScene, lay: Layout), numpy.
 
     increments: (n_inc,) m, a grid (each may move by slack_m); or box=(lo, hi): one increment anywhere in
     [lo, hi] (the gradient). centre_m: c, the period's centre (default: the middle of the mesh in y).
     reach_m: half-length around c over which shifted copies are summed (default: to the farther end of the
-    mesh); a layer reaching beyond it is flagged (`in_reach` False). Raises ValueError for an increment
-    <= 0 or a window off the mesh."""
+    mesh); a layer reaching beyond it is flagged (`in_reach` False). cell_m: the raster cell (default
+    `raster_cell`: 3 cm, coarser on coarse meshes). Raises ValueError for an increment <= 0 or a window off
+    the mesh."""
     s, y, above = face_chart_sy(dev, lay)
     if box is not None:
         lo, hi = np.array([float(box[0])]), np.array([float(box[1])])
@@ -137,10 +147,11 @@ def lining_plan(dev, lay, increments=None, *, box=None, centre_m: float | None =
     if c - half < y_min or c + half > y_max:
         raise ValueError(f"a period of {float(hi.max()):g} m around y {c:g} m leaves the mesh (y {y_min:.2f}.."
                          f"{y_max:.2f} m)")
-    g = float(cell_m)
+    g = float(raster_cell(s, y, above) if cell_m is None else cell_m)
     # raster over the faces above ground, y within c +- (reach + 2 cells)
     s0 = float(s[above].min()) - 2 * g
-    y0 = max(c - reach, y_min) - 2 * g
+    # nodes at c - j g whatever the reach: plans of different reach (a sweep's, simulate's) read the same raster
+    y0 = c - g * math.ceil((c - max(c - reach, y_min)) / g - 1e-9) - 2 * g
     n_s = int(math.floor((float(s[above].max()) - s0) / g)) + 3
     n_y = int(math.floor((min(c + reach, y_max) + 2 * g - y0) / g)) + 2
     sp = np.nonzero(above & (y >= y0) & (y < y0 + (n_y - 1) * g))[0]
@@ -189,14 +200,19 @@ def weighted_metrics(H, w):
 
 
 def raster(plan: LiningPlan, h):
-    """The layer h (nf,) m (sorted face order) on the plan's raster: (n_s * n_y,) m, node-weighted means."""
-    acc = jnp.zeros(plan.n_s * plan.n_y, h.dtype)
-    acc = acc.at[plan.splat_node].add(plan.splat_w * h[plan.splat_face][:, None])
-    return acc * plan.node_inv
+    """Layers h (nf, B) m (sorted face order; sets along the LAST axis) on the plan's raster: (n_s * n_y, B)
+    m, node-weighted means. (A 1-D h (nf,) gives (n_s * n_y,).)"""
+    acc = jnp.zeros((plan.n_s * plan.n_y,) + h.shape[1:], h.dtype)
+    w = plan.splat_w.reshape(plan.splat_w.shape + (1,) * (h.ndim - 1))
+    acc = acc.at[plan.splat_node].add(w * h[plan.splat_face][:, None])
+    return acc * plan.node_inv.reshape(plan.node_inv.shape + (1,) * (h.ndim - 1))
 
 
-def _slot_values(plan: LiningPlan, h, G, increment, nf, K):
-    """Lining values (F,) m on the window faces and their weights (F,) for one increment (traced)."""
+def _slot_values(plan: LiningPlan, hw, G, increment, nf, K):
+    """Lining values (F, B) m on the window faces and their weights (F,) for one increment (traced).
+    hw (F, B): the sets' own layer on the window faces; G (n_s n_y, B): their rasters. The sets are the
+    minor axis, so every sample's index arithmetic is done once for all sets and each gather reads B
+    contiguous values (several times faster on a CPU than a vmap over sets)."""
     F = plan.win_face.shape[0]
     q = jnp.arange(plan.n_samples, dtype=jnp.int32)
     nk = jnp.maximum(2 * K, 1)
@@ -211,19 +227,22 @@ def _slot_values(plan: LiningPlan, h, G, increment, nf, K):
     ok = ok & (j >= 0) & (j <= plan.n_y - 2)
     base = plan.win_row[p] * plan.n_y + jnp.clip(j, 0, plan.n_y - 2).astype(jnp.int32)
     a = plan.win_a[p]
-    val = ((1 - a) * ((1 - b) * G[base] + b * G[base + 1])
-           + a * ((1 - b) * G[base + plan.n_y] + b * G[base + plan.n_y + 1]))
-    shifted = jax.ops.segment_sum(jnp.where(ok, val, 0.0), p, num_segments=F, indices_are_sorted=True)
+    c = [jnp.where(ok, x, 0.0)[:, None] for x in ((1 - a) * (1 - b), (1 - a) * b, a * (1 - b), a * b)]
+    val = c[0] * G[base] + c[1] * G[base + 1] + c[2] * G[base + plan.n_y] + c[3] * G[base + plan.n_y + 1]
+    shifted = jax.ops.segment_sum(val, p, num_segments=F, indices_are_sorted=True)
     w = window_weights(plan.win_dy, increment, plan.edge_m) * (jnp.arange(F) < nf)
-    return h[plan.win_face] + shifted, w
+    return hw + shifted, w
 
 
-def _values_one(plan: LiningPlan, h, increments):
-    G = raster(plan, h)
+def _over_slots(plan: LiningPlan, h2, increments, f):
+    """f(H (F, B), w (F,)) -> pytree, for every increment (a compiled loop): h2 (B, nf) m."""
+    hT = h2.T
+    G = raster(plan, hT)
+    hw = hT[plan.win_face]
 
     def slot(x):
         d, nf, K = x
-        return _slot_values(plan, h, G, d, nf, K)
+        return f(*_slot_values(plan, hw, G, d, nf, K))
 
     return jax.lax.map(slot, (increments, plan.slot_nf, plan.slot_k))
 
@@ -239,6 +258,12 @@ def _over_sets(f, h, *per_set):
     return jax.tree_util.tree_map(lambda x: x.reshape(lead + x.shape[1:]), out)
 
 
+def _flat(h):
+    """(..., nf) -> ((B, nf), lead shape)."""
+    h = jnp.asarray(h, jnp.float32)
+    return h.reshape((-1, h.shape[-1])), h.shape[:-1]
+
+
 def _increments_of(plan, increments):
     return plan.increments if increments is None else jnp.asarray(increments, jnp.float32).reshape(-1)
 
@@ -248,34 +273,32 @@ def lining_values(plan: LiningPlan, h, increments=None):
     """Lining thickness (m) on the window faces (`plan.win_face`) and their window weights: h (..., nf) m,
     sorted face order; increments (n_inc,) m (default plan.increments) -> (H, w), each (..., n_inc, F);
     entries past plan.slot_nf[i] have weight 0."""
-    inc = _increments_of(plan, increments)
-    return _over_sets(lambda hh: _values_one(plan, hh, inc), jnp.asarray(h, jnp.float32))
+    h2, lead = _flat(h)
+    H, w = _over_slots(plan, h2, _increments_of(plan, increments), lambda H, w: (H, w))   # (n_inc, F, B), (n_inc, F)
+    H = jnp.moveaxis(H, -1, 0).reshape(lead + H.shape[:2])
+    return H, jnp.broadcast_to(w, lead + w.shape)
 
 
 @jax.jit
 def lining_metrics(plan: LiningPlan, h, increments=None):
     """Lining metrics of layers h (..., nf) m (sorted face order) at each increment (n_inc,) m (default
-    plan.increments; traced, differentiable; each within its box, else NaN). The sets are vmapped, the
-    increments a compiled loop (memory: sets x plan.n_samples per increment).
+    plan.increments; traced, differentiable; each within its box, else NaN). The increments are a compiled
+    loop over all sets at once (memory: sets x plan.n_samples per increment).
 
     Returns dict: METRIC_NAMES (mean_cm, std_cm, nstd, max_cm, coverage) and increment_m, each
     (..., n_inc); section_width_m (...,) m of the layer (§6 bounds); in_reach (...,) bool: the layer lies
     within centre_m +- reach_m (else copies are missing and the metrics are too low)."""
     inc = _increments_of(plan, increments)
-    h = jnp.asarray(h, jnp.float32)
-
-    def one(hh):
-        H, w = _values_one(plan, hh, inc)
-        m = weighted_metrics(H, w)
-        inside = (inc >= plan.box_lo) & (inc <= plan.box_hi)
-        m = {k: jnp.where(inside, x, jnp.nan) for k, x in m.items()}
-        y_lo, y_hi = section_bounds(hh, plan.face_y)
-        m["increment_m"] = inc
-        m["section_width_m"] = y_hi - y_lo
-        m["in_reach"] = (plan.centre_m - y_lo <= plan.reach_m + 1e-6) & (y_hi - plan.centre_m <= plan.reach_m + 1e-6)
-        return m
-
-    return _over_sets(one, h)
+    h2, lead = _flat(h)
+    m = _over_slots(plan, h2, inc, lambda H, w: weighted_metrics(H.T, w))          # each (n_inc, B)
+    inside = (inc >= plan.box_lo) & (inc <= plan.box_hi)
+    m = {k: jnp.where(inside[:, None], x, jnp.nan).T.reshape(lead + inc.shape) for k, x in m.items()}
+    y_lo, y_hi = jax.vmap(lambda hh: section_bounds(hh, plan.face_y))(h2)
+    m["increment_m"] = jnp.broadcast_to(inc, lead + inc.shape)
+    m["section_width_m"] = (y_hi - y_lo).reshape(lead)
+    m["in_reach"] = ((plan.centre_m - y_lo <= plan.reach_m + 1e-6)
+                     & (y_hi - plan.centre_m <= plan.reach_m + 1e-6)).reshape(lead)
+    return m
 
 
 def choose_increment(lin: dict, *, target_mean_cm: float | None = 5.0, tol_cm: float = 0.5,

@@ -12,10 +12,12 @@ import math
 import os
 
 UNITS = ("m", "cm", "mm")
-# = dataclasses.asdict(results.analysis.Goal()): the report's example, mean 5 ± 0.5 cm, coverage >= 0.9, least nstd
+# = dataclasses.asdict(results.analysis.Goal()): the report's example, mean 5 ± 0.5 cm, coverage >= 0.9, least nstd,
+# read for the lining (the steady-state layer of a run of sections, docs/lining.md)
 GOAL_DEFAULTS = {"target_mean_cm": 5.0, "tol_cm": 0.5, "min_coverage": 0.9, "metric": "nstd", "target": None,
-                 "part": "3/3"}
+                 "part": "lining"}
 PARTS = ("1/3", "2/3", "3/3")
+GOAL_PARTS = ("lining",) + PARTS          # = results.analysis.GOAL_PARTS (a test keeps them equal)
 
 
 def positive_int(s: str) -> int:
@@ -51,10 +53,10 @@ def add_mesh_arguments(p, *, default: str = "the built-in 8 m czech-single-160 t
 def add_goal_arguments(p, *, title: str = "goal", choose: bool = True) -> None:
     """The goal flags (results.analysis.Goal; defaults GOAL_DEFAULTS) as an argument group named `title`.
     choose: also the flags that say which acceptable row is best (--metric, --goal, --part); without them
-    the goal is the report's (least whole-section nstd), as for an optimiser whose objective is fixed."""
+    the goal is the default's (least lining nstd), as for an optimiser whose objective is fixed."""
     d = GOAL_DEFAULTS
     g = p.add_argument_group(f"{title} (defaults: the report's mean {d['target_mean_cm']:g} ± {d['tol_cm']:g} cm, "
-                             f"coverage ≥ {d['min_coverage']:g}, least {d['metric']})")
+                             f"coverage ≥ {d['min_coverage']:g}, least {d['metric']}, of the {d['part']})")
     g.add_argument("--target-mean-cm", type=float_or_none, default=d["target_mean_cm"], metavar="M",
                    help="required mean thickness, cm ('none': no mean constraint; default %(default)s)")
     g.add_argument("--tol-cm", type=float, default=d["tol_cm"], metavar="T",
@@ -68,8 +70,10 @@ def add_goal_arguments(p, *, title: str = "goal", choose: bool = True) -> None:
                         "read for --part; default %(default)s)")
     g.add_argument("--goal", type=float, default=d["target"], metavar="X",
                    help="choose the metric closest to X instead of the smallest")
-    g.add_argument("--part", choices=PARTS, default=d["part"],
-                   help="section part the metrics are read for: centred 1/3, 2/3 or the whole (default %(default)s)")
+    g.add_argument("--part", choices=GOAL_PARTS, default=d["part"],
+                   help="what the metrics are read for: lining (the steady-state lining of a run of sections at "
+                        "each row's chosen increment, the lining_* columns) or one section: its centred 1/3, 2/3 "
+                        "or the whole 3/3 (default %(default)s)")
 
 
 def goal_from_args(args):
@@ -121,3 +125,20 @@ def section_table(sections: dict) -> list[str]:
         rows.append(f"{part:<8}{cell(m['mean_cm'], 9, 2)}{cell(m['std_cm'], 9, 2)}{cell(m['nstd'], 8, 3)}"
                     f"{cell(m['max_cm'], 9, 2)}{cell(m['coverage'], 10, 3)}")
     return rows
+
+
+def add_increment_argument(p, *, what: str = "the lining") -> None:
+    """--increment DY: fix the lining's section increment (m) instead of searching the grid for it (its range,
+    > 0 and within the mesh, is checked later: sweeps.lining.check_increment, one `shotsim: error:` line)."""
+    p.add_argument("--increment", type=float, default=None, metavar="DY",
+                   help=f"section increment along -y of {what}, m: fixes it instead of choosing the best of "
+                        "0.10, 0.15, ... m up to the section width (docs/lining.md)")
+
+
+def lining_line(lin: dict | None) -> str:
+    """One line of a lining object (metrics.json `lining`, results.analysis.lining_of)."""
+    if not lin:
+        return "lining   n/a (no lining columns)"
+    return (f"lining   increment {cell(lin.get('increment_m'), 0, 3)} m: mean {cell(lin.get('mean_cm'), 0, 2)} cm, "
+            f"nstd {cell(lin.get('nstd'), 0, 3)}, max {cell(lin.get('max_cm'), 0, 2)} cm, coverage "
+            f"{cell(lin.get('coverage'), 0, 3)}, advance {cell(lin.get('advance_m_per_min'), 0, 3)} m/min")

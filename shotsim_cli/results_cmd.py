@@ -2,13 +2,15 @@
 results.report; docs/results.md).
 
     shotsim results best DIR... [goal flags] [--where EXPR]... [--json] [--out-params FILE.json]
-    shotsim results plot DIR... --kind ranked|params3d|heightmap|profile|tradeoff --out FILE.png [goal flags]
+    shotsim results plot DIR... --kind ranked|params3d|heightmap|profile|tradeoff|pareto --out FILE.png [goal flags]
     shotsim results report DIR... --out report.html [goal flags]
 
 Goal flags (shotsim_cli.args.add_goal_arguments, the same in `plan --from` and `sweep grad|offset`; defaults =
-the report's example): --target-mean-cm 5 --tol-cm 0.5 --min-coverage 0.9 --metric nstd [--goal VALUE]
-[--part 3/3]; rows: [--path TYPE] [--where EXPR]. No row meeting them: one `shotsim: error:` line
-with the counts, exit 2.
+the report's example, read for the lining): --target-mean-cm 5 --tol-cm 0.5 --min-coverage 0.9 --metric nstd
+[--goal VALUE] [--part lining|3/3|2/3|1/3]; rows: [--path TYPE] [--where EXPR]. No row meeting them: one
+`shotsim: error:` line with the counts and by how much the closest row misses each constraint, exit 2. A
+dataset without the lining columns and --part lining (the default): one line saying to rerun the sweep
+(or to use --part 3/3), exit 2.
 """
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ import json
 import os
 import sys
 
-from shotsim_cli.args import add_goal_arguments, add_subcommands, cell, goal_from_args, section_table
+from shotsim_cli.args import add_goal_arguments, add_subcommands, cell, goal_from_args, lining_line, section_table
 from shotsim_cli import table_cmd
 
 
@@ -64,6 +66,7 @@ def format_best(s: dict) -> str:
              f"set      {s['run_id']} from {s['dataset']}",
              "params   " + ", ".join(f"{k}={v:g}" if isinstance(v, (int, float)) else f"{k}={v}" for k, v in p.items()),
              *section_table(s["sections"]),
+             lining_line(s.get("lining")),
              f"projection time {cell(s['projection_time_s'], 0, 1)} s, section width "
              f"{cell(s['section_width_m'], 0, 2)} m, advance rate {cell(s['advance_m_per_min'], 0, 3)} m/min "
              f"along the tunnel, {s['steps']} steps"]
@@ -115,9 +118,10 @@ def run_report(args) -> int:
         return 0
     print(f"report   {r['n_rows']} sets, {r['n_images']} images, {r['wall_s']:.1f} s -> {args.out}")
     for p, b in r["best"].items():
+        m = None if isinstance(b, str) else (b["lining"] or {}) if goal.part == "lining" else b["sections"][goal.part]
         print(f"best     {p}: " + (b if isinstance(b, str) else
-                                   f"{b['run_id']} nstd {_num(b['sections'][goal.part]['nstd'])}, "
-                                   f"mean {_num(b['sections'][goal.part]['mean_cm'])} cm"))
+                                   f"{b['run_id']} nstd {_num(m.get('nstd'))}, mean {_num(m.get('mean_cm'))} cm"
+                                   + (f", increment {_num(m.get('increment_m'))} m" if goal.part == "lining" else "")))
     return 0
 
 
@@ -133,7 +137,7 @@ def _add_best(p):
 
 
 # = results.plots.KINDS / TRADEOFF_X (a test keeps them equal); not imported, so parsing needs no matplotlib
-PLOT_KINDS = ("ranked", "params3d", "heightmap", "profile", "tradeoff")
+PLOT_KINDS = ("ranked", "params3d", "heightmap", "profile", "tradeoff", "pareto")
 TRADEOFF_X = ("projection_time_s", "advance_m_per_min")
 
 

@@ -7,7 +7,10 @@ tunnel, or --mesh FILE charted once and cached (planner.scene_cache). `--section
 Outputs in --out DIR (each file written atomically; metrics.json last, so its presence means a complete run):
   metrics.json    params, steps, projection_time_s, section_width_m, section_y_lo_m, section_y_hi_m (the
                   dataset columns), section_bounds_m (per part: [lo, hi] m), sections (1/3, 2/3, 3/3 x mean_cm,
-                  std_cm, nstd, max_cm, coverage), profile, mesh, shotsim_version
+                  std_cm, nstd, max_cm, coverage), lining (the steady-state lining of a run of this section:
+                  increment_m, mean_cm, std_cm, nstd, max_cm, coverage, advance_m_per_min, meets_goal, ...;
+                  docs/lining.md), profile, mesh, shotsim_version; with --sections, sections_run (its
+                  `lining`: the same metrics over the middle period of the exact run)
   steps.parquet   the real steps only: t_s (step i at i*dt), tcp_*, axis_*, nozzle_* (= tcp - h*axis), volume_m3
   heightmap.npy   (nf,) float32 layer thickness per face, m, mesh face order (= faces of mesh.ply)
   mesh.ply        the scene mesh (vertices and faces in scene order)
@@ -23,7 +26,8 @@ import os
 import sys
 import time
 
-from shotsim_cli.args import add_mesh_arguments, cell, check_out_dir, section_table
+from shotsim_cli.args import (add_goal_arguments, add_increment_argument, add_mesh_arguments, cell, check_out_dir,
+                              goal_from_args, lining_line, section_table)
 from shotsim_cli.params import add_trajectory_arguments, trajectory_from_args
 
 OUTPUT_FILES = ("metrics.json", "steps.parquet", "heightmap.npy", "mesh.ply", "shotcrete.ply", "heightmap.png",
@@ -32,11 +36,14 @@ HEIGHTMAP_DTYPE = "float32"     # the kernels' precision (docs/design.md §3)
 
 
 # ------------------------------------------------------------------------------------------ simulation
-def run_simulation(sim, traj, out_dir: str, *, mesh_info: dict):
+def run_simulation(sim, traj, out_dir: str, *, mesh_info: dict, goal=None, increment: float | None = None):
     """Simulate `traj` on `sim` (a shotsim.Simulator) and write every output file into out_dir.
 
-    Shared by `shotsim simulate` and the demo. Returns (metrics dict as written to metrics.json,
-    simulation wall time in s including JIT compilation)."""
+    Shared by `shotsim simulate` and the demo. goal (results.analysis.Goal, default Goal()) and increment
+    (m, fixed; else searched): metrics.json's `lining` (sweeps.lining.section_lining; LiningError before
+    anything is simulated for an increment <= 0 or wider than the mesh allows around y0). Returns (metrics
+    dict as written to metrics.json, simulation wall time in s including JIT compilation)."""
+    from sweeps.lining import check_increment, section_lining
     import jax
     import numpy as np
 
@@ -46,6 +53,8 @@ def run_simulation(sim, traj, out_dir: str, *, mesh_info: dict):
 
     scene = sim.scene
     check_out_dir(out_dir)
+    if increment is not None:
+        check_increment(increment, scene.y_range, traj.y0)
     t0 = time.perf_counter()
     shapes = sim.shapes(traj)                      # validates; ParamError if the path leaves the wall
     out = jax.block_until_ready(sim.run(traj, shapes))
@@ -63,6 +72,7 @@ def run_simulation(sim, traj, out_dir: str, *, mesh_info: dict):
     if h.shape != (scene.n_faces,):
         raise RuntimeError(f"heightmap has shape {h.shape}, scene has {scene.n_faces} faces")
     flat = {k: float(v) for k, v in out.metrics.items()}
+    lining = section_lining(sim, traj, out.heightmap, flat["projection_time_s"], goal=goal, increment=increment)
     write_steps(os.path.join(out_dir, "steps.parquet"), out, n, float(traj.dt))
     write_heightmap_files(out_dir, scene, h)
     bounds, profile = write_pictures(out_dir, scene, h.astype(np.float64), flat, traj)
@@ -75,6 +85,7 @@ def run_simulation(sim, traj, out_dir: str, *, mesh_info: dict):
         "section_y_hi_m": flat["section_y_hi_m"],
         "section_bounds_m": bounds,
         "sections": nested(flat),
+        "lining": lining,
         "profile": profile,
         "mesh": dict(mesh_info, sha256=scene.mesh_sha256, faces=scene.n_faces),
         "shotsim_version": shotsim.__version__,
@@ -142,6 +153,7 @@ def write_pictures(out_dir: str, scene, h64, flat: dict, traj):
 def format_table(metrics: dict) -> str:
     """Compact human table of one run's metrics.json."""
     rows = section_table(metrics["sections"])
+    rows.append(lining_line(metrics.get("lining")))
     rows.append(f"projection time {metrics['projection_time_s']:.1f} s, {metrics['steps']} steps "
                 f"(dt {metrics['params']['dt']:g} s), section width {cell(metrics['section_width_m'], 0, 2)} m")
     return "\n".join(rows)
@@ -156,7 +168,8 @@ def add_arguments(p) -> None:
     p.add_argument("--json", action="store_true", help="print metrics.json to stdout and nothing else there")
     p.add_argument("--sections", type=int, default=1, metavar="N", help="simulate a full run of N sections at "
                    "y0, y0 - DY, ... (each section's layer added before the next) into DIR/sections/")
-    p.add_argument("--increment", type=float, default=None, metavar="DY", help="section increment along -y, m")
+    add_increment_argument(p, what="the lining and of the --sections run")
+    add_goal_arguments(p, title="goal of the lining increment chooser (metrics.json lining)", choose=False)
     p.add_argument("--on-post-mesh", action="store_true", help="simulate each next section on the post-shotcrete "
                    "mesh of the layers so far (the scene is rebuilt per section)")
     p.add_argument("--phase-samples", type=int, default=1, metavar="K", help="also evaluate K pump phases "
@@ -170,6 +183,8 @@ def run(args) -> int:
     from shotsim_cli import simulate_runs
 
     traj = trajectory_from_args(args)              # bad parameters fail before any heavy work
+    simulate_runs.check_args(args)
+    goal = goal_from_args(args)
     check_out_dir(args.out)
     if getattr(args, "executed", None) and not os.path.isfile(args.executed):
         raise FileNotFoundError(2, "no such executed log", args.executed)
@@ -182,8 +197,7 @@ def run(args) -> int:
     scene, info = load_scene_for(args.mesh, args.units, say=say)
     sim = Simulator(scene)
     say(f"simulate {traj.describe()}")
-    simulate_runs.check_args(args)
-    metrics, wall_s = run_simulation(sim, traj, args.out, mesh_info=info)
+    metrics, wall_s = run_simulation(sim, traj, args.out, mesh_info=info, goal=goal, increment=args.increment)
     if getattr(args, "phase_samples", 1) > 1:
         metrics["phases"] = simulate_runs.run_phase_samples(sim, traj, args.phase_samples, args.out)
     if getattr(args, "sections", 1) > 1:

@@ -54,14 +54,18 @@ def run_executed(sim, traj, log_path: str, out_dir: str, *, planned: dict, say=p
 
 
 def check_args(args) -> None:
-    """ParamError (one line) for --sections < 1, --sections > 1 without --increment > 0, --phase-samples < 1."""
+    """ParamError (one line) for --sections < 1, --sections > 1 without --increment, --increment <= 0,
+    --phase-samples < 1. (An increment wider than the mesh allows fails in run_simulation, with the mesh's
+    bounds.)"""
     from shotsim import ParamError
 
     n, dy = getattr(args, "sections", 1), getattr(args, "increment", None)
     if n < 1:
         raise ParamError(f"--sections must be >= 1, got {n}")
-    if n > 1 and (dy is None or not dy > 0):
+    if n > 1 and dy is None:
         raise ParamError(f"--sections {n} needs --increment DY > 0 (m)")
+    if dy is not None and not dy > 0:
+        raise ParamError(f"--increment must be > 0 m, got {dy:g}")
     if getattr(args, "phase_samples", 1) < 1:
         raise ParamError(f"--phase-samples must be >= 1, got {args.phase_samples}")
 
@@ -83,13 +87,26 @@ def run_phase_samples(sim, traj, k: int, out_dir: str) -> dict:
 
 
 def run_sections_cmd(sim, traj, args, say) -> dict:
-    """--sections N --increment DY [--on-post-mesh]: the combined layer into DIR/sections/."""
+    """--sections N --increment DY [--on-post-mesh]: the combined layer into DIR/sections/; its `lining`
+    (shotsim.lining.run_lining_metrics: the lining metrics over the middle period of the run, the window of
+    one increment centred on the middle of the run's section bounds, away from both ends) goes into
+    DIR/sections/metrics.json and, as `sections_run`, into DIR/metrics.json beside the predicted `lining`."""
+    import numpy as np
+
     from results.export import write_json
     from results.render import render_heightmap_png
+    from shotsim.lining import run_lining_metrics
     from sweeps.offset import run_sections
 
     out = os.path.join(args.out, "sections")
     h, history, _ = run_sections(sim, traj, args.sections, args.increment, on_post_mesh=args.on_post_mesh, say=say)
+    cen = sim.scene.face_centroids
+    lm = run_lining_metrics(h, cen[:, 1], cen[:, 2], sim.layout.ground_z, args.increment)
+    with open(os.path.join(args.out, "metrics.json")) as fh:
+        top = json.load(fh)
+    t_proj = top["projection_time_s"]
+    lining = {k: float(np.asarray(v)) for k, v in lm.items()}
+    lining["advance_m_per_min"] = args.increment / t_proj * 60.0 if t_proj else None
     os.makedirs(out, exist_ok=True)
     write_heightmap_files(out, sim.scene, h, mesh=False)
     render_heightmap_png(os.path.join(out, "heightmap.png"), sim.scene, h,
@@ -98,9 +115,14 @@ def run_sections_cmd(sim, traj, args, say) -> dict:
     doc = {"params": traj.to_dict(), "sections": args.sections, "increment": args.increment,
            "on_post_mesh": bool(args.on_post_mesh), "first_section": {k: history[0][k] for k in keys},
            "combined": {k: history[-1][k] for k in keys},
-           "after_each_section": [{k: m[k] for k in keys} for m in history]}
+           "after_each_section": [{k: m[k] for k in keys} for m in history], "lining": lining}
     write_json(os.path.join(out, "metrics.json"), doc)
+    top["sections_run"] = {k: doc[k] for k in ("sections", "increment", "on_post_mesh", "combined", "lining")}
+    write_json(os.path.join(args.out, "metrics.json"), top)
     say(f"sections {args.sections} x {args.increment:g} m{' on the post-shotcrete mesh' if args.on_post_mesh else ''}: "
         f"whole-section nstd {history[-1]['nstd']:.4f} (one section {history[0]['nstd']:.4f}), mean "
         f"{history[-1]['mean_cm']:.2f} cm, coverage {history[-1]['coverage']:.3f} -> {out}")
+    say(f"sections middle period (the run's lining): mean {lining['mean_cm']:.2f} cm, nstd {lining['nstd']:.4f}, "
+        f"coverage {lining['coverage']:.3f} (predicted from one section: mean "
+        f"{cell(top['lining'].get('mean_cm'), 0, 2)} cm, nstd {cell(top['lining'].get('nstd'), 0, 4)})")
     return doc

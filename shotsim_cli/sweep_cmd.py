@@ -1,10 +1,12 @@
 """`shotsim sweep`: parameter sweeps into a Parquet dataset (docs/design.md §7, §11; docs/sweeps.md).
 
-    shotsim sweep grid (--preset table1|table2 | --grid FILE.toml) [--mesh FILE [--units m|cm|mm]] --out DIR
-                       [--backend local|ray] [--address ADDR] [--batch N] [--keep-heightmaps] [-q]
+    shotsim sweep grid (--preset table1|table2|lining | --grid FILE.toml) [--mesh FILE [--units m|cm|mm]] --out DIR
+                       [--backend local|ray] [--address ADDR] [--batch N] [--keep-heightmaps]
+                       [--target-mean-cm M --tol-cm T --min-coverage C] [--increment DY] [-q]
 
 `sweep` has one sub-subcommand per kind of sweep (SUBCOMMANDS); `grid` runs every set of a grid definition
 (sweeps.grid) with sweeps.engine.run_grid, sharded over the local devices, or in chunks on Ray workers
+(every row also gets the lining columns, sweeps.lining: the increment chosen for the goal flags, or --increment)
 (sweeps.ray_backend: a local Ray instance, or the cluster at --address). DIR is resumable: a rerun of the
 same command computes only the sets DIR lacks (whichever backend wrote the rest); DIR holding a different
 sweep is refused (exit 2).
@@ -27,8 +29,8 @@ import os
 import sys
 import time
 
-from shotsim_cli.args import (add_goal_arguments, add_mesh_arguments, add_subcommands, check_out_dir, goal_from_args,
-                              positive_int)
+from shotsim_cli.args import (add_goal_arguments, add_increment_argument, add_mesh_arguments, add_subcommands,
+                              check_out_dir, goal_from_args, positive_int)
 
 BACKENDS = ("local", "ray")
 DEFAULT_BATCH = 128            # = sweeps.engine.BATCH_SIZE (not imported here: the parser must not load jax)
@@ -54,6 +56,8 @@ def add_grid_arguments(p) -> None:
                    help=f"sets per batch, a memory cap: one heightmap per set (default: {DEFAULT_BATCH})")
     p.add_argument("--keep-heightmaps", action="store_true",
                    help="also write every heightmap to DIR/heightmaps/ (keyed by run_id)")
+    add_goal_arguments(p, title="goal of the lining increment chooser (each row's increment_m)", choose=False)
+    add_increment_argument(p)
     p.add_argument("-q", "--quiet", action="store_true", help="print only the summary line (no notes, no progress bar)")
 
 
@@ -134,6 +138,9 @@ def run_grid_cmd(args) -> int:
         # the driver only sizes paths; the Ray workers own the GPUs (a driver on GPU 0 would take its memory)
         os.environ.setdefault("JAX_PLATFORMS", "cpu")
     check_out_dir(args.out)
+    goal = goal_from_args(args)
+    if args.increment is not None and not args.increment > 0:
+        raise ValueError(f"--increment must be > 0 m, got {args.increment:g}")
 
     from sweeps.grid import load
 
@@ -157,7 +164,8 @@ def run_grid_cmd(args) -> int:
     try:
         with runner if runner is not None else contextlib.nullcontext():    # a Ray runner disconnects at exit
             s = run_grid(sim, defn, args.out, keep_heightmaps=args.keep_heightmaps, sweep_record=record,
-                         on_start=progress.on_start, on_batch=progress.on_batch, runner=runner, **kw)
+                         on_start=progress.on_start, on_batch=progress.on_batch, runner=runner, goal=goal,
+                         increment=args.increment, **kw)
     except BaseException:
         progress.close(failed=True)
         raise
@@ -314,9 +322,12 @@ def run_offset_cmd(args) -> int:
     say(f"offset   {traj.describe()}; {n} increments {incs[0]:g}..{incs[-1]:g} m")
     r = offset_search(sim, traj, incs)
     if not args.quiet:
-        print(f"{'increment_m':>12}{'nstd':>9}{'mean_cm':>9}{'coverage':>10}")
-        for d, nstd, mean, cov in r["grid"]:
-            print(f"{d:12.3f}{nstd:9.4f}{mean:9.3f}{cov:10.3f}")
+        print(f"{'':12}{'two sections':^28}{'lining (steady state)':^39}")
+        print(f"{'increment_m':>12}{'nstd':>9}{'mean_cm':>9}{'coverage':>10}{'nstd':>9}{'mean_cm':>9}{'coverage':>10}"
+              f"{'m/min':>11}")
+        for (d, nstd, mean, cov), lin in zip(r["grid"], r["lining"]):
+            print(f"{d:12.3f}{nstd:9.4f}{mean:9.3f}{cov:10.3f}{lin['lining_nstd']:9.4f}{lin['lining_mean_cm']:9.3f}"
+                  f"{lin['lining_coverage']:10.3f}{lin['advance_m_per_min']:11.3f}")
     if args.out:
         import json
 
@@ -326,7 +337,8 @@ def run_offset_cmd(args) -> int:
         write_text(os.path.join(args.out, "offset.json"), json.dumps(doc, indent=2), makedirs=True)
     b = r["best"]
     print(f"offset done: increment {b['increment']:.4f} m ({b['source']}), combined nstd {b['nstd']:.4f} "
-          f"(one section {r['single']['nstd']:.4f}), mean {b['mean_cm']:.2f} cm, coverage {b['coverage']:.3f}")
+          f"(one section {r['single']['nstd']:.4f}), mean {b['mean_cm']:.2f} cm, coverage {b['coverage']:.3f}; "
+          f"lining there nstd {b['lining']['lining_nstd']:.4f}, mean {b['lining']['lining_mean_cm']:.2f} cm")
     return 0
 
 

@@ -1,6 +1,6 @@
 """The sweep dataset on disk (SPEC §7): DIR/sweep.json, DIR/metrics/*.parquet, DIR/heightmaps/*.parquet.
 
-One row per parameter set. A shard is written under a temporary name and renamed, heightmaps before
+One row per parameter set, with the lining columns (sweeps.lining) since dataset format 2. A shard is written under a temporary name and renamed, heightmaps before
 metrics, so a metrics row always means the set is complete; a killed sweep leaves at most stray temporary
 files, which are removed on the next start. Columns: see `metrics_schema` and docs/sweeps.md.
 """
@@ -20,6 +20,7 @@ from results import dataset as reader
 from shotsim import Trajectory
 from shotsim.atomic import TMP_MARK, atomic_path, is_temp, write_text  # noqa: F401 (TMP_MARK: sweeps.grad)
 from shotsim.metrics import METRIC_NAMES, PARTS
+from sweeps.lining import LINING_COLUMNS  # noqa: F401 (part of the schema: the lining columns, sweeps.lining)
 
 METRIC_COLUMNS = tuple(m + suffix for _, suffix, _ in PARTS for m in METRIC_NAMES)
 EXTRA_COLUMNS = ("section_width_m", "section_y_lo_m", "section_y_hi_m", "projection_time_s")
@@ -40,7 +41,7 @@ def metrics_schema() -> pa.Schema:
     for f in _param_fields():
         t = pa.string() if f.name == "path" else pa.int32() if f.name == "points_per_circle" else pa.float64()
         fields.append(pa.field(f.name, t))
-    fields += [pa.field(c, pa.float64()) for c in METRIC_COLUMNS + EXTRA_COLUMNS]
+    fields += [pa.field(c, pa.float64()) for c in METRIC_COLUMNS + EXTRA_COLUMNS + LINING_COLUMNS]
     fields.append(pa.field("steps", pa.int64()))
     fields += [pa.field(c, pa.float64() if c in ("batch_wall_s", "created_unix_s") else pa.string())
                for c in PROVENANCE_COLUMNS]
@@ -86,6 +87,12 @@ def check_dir(out_dir: str, record: dict) -> bool:
             old = json.load(fh)
     except (OSError, ValueError) as e:
         raise SweepDirError(f"{out_dir}: unreadable sweep.json ({e}); use another --out") from None
+    fmt_old, fmt_new = (old.get("identity") or {}).get("dataset_format"), record["identity"].get("dataset_format")
+    if fmt_old != fmt_new:
+        what = ("written before the lining columns" if (fmt_old or 1) < (fmt_new or 1) else "another shotsim's")
+        raise SweepDirError(f"{out_dir} holds a dataset of format {fmt_old or 1} ({what}; this shotsim writes "
+                            f"format {fmt_new}): rows of different formats are never mixed, so rerun the sweep "
+                            "into a new --out (or remove it)")
     if old.get("identity") != record["identity"]:
         diff = sorted(k for k in set(old.get("identity", {})) | set(record["identity"])
                       if old.get("identity", {}).get(k) != record["identity"].get(k))
@@ -134,7 +141,7 @@ def write_batch(out_dir: str, trajs, ids, metrics: dict, steps, *, provenance: d
     cols = {"run_id": list(ids)}
     for f in _param_fields():
         cols[f.name] = [getattr(t, f.name) for t in trajs]
-    for c in METRIC_COLUMNS + EXTRA_COLUMNS:
+    for c in METRIC_COLUMNS + EXTRA_COLUMNS + LINING_COLUMNS:
         cols[c] = np.asarray(metrics[c], np.float64)
     cols["steps"] = np.asarray(steps, np.int64)
     n = len(ids)

@@ -7,6 +7,10 @@ memory, not time. Sets are taken longest first into batches (`shotsim.batching.p
 in set count (`batch_size`, the memory cap: one heightmap per set) and in real steps per device
 (`step_budget`); every batch gets the same fixed sizes (batch_size sets, the grid's largest polygon,
 step_budget steps per device), so a sweep compiles once; short batches are filled with zero-step sets.
+
+Every row also gets the lining columns (sweeps.lining: the steady-state lining of a run of the set's sections
+at the increment that best meets the goal), computed per batch from the heightmaps it has just simulated,
+with one `LiningSetup` per sweep (one plan, one compilation).
 """
 from __future__ import annotations
 
@@ -23,9 +27,11 @@ import shotsim
 from shotsim import Simulator
 from shotsim.batching import padded, plan_batches
 from sweeps import dataset
+from sweeps import lining as lining_mod
 
 STEP_BUDGET = 1 << 18          # real steps per device per batch (at least the longest set)
 BATCH_SIZE = 128               # sets per batch (rounded up to a multiple of the device count)
+DATASET_FORMAT = 2             # 2: rows carry the lining columns (1: before them; never mixed on resume)
 
 
 @dataclasses.dataclass
@@ -38,10 +44,12 @@ class Summary:
     out_dir: str
 
 
-def identity(defn: dict, mesh_sha256: str, model) -> dict:
-    """What makes a sweep the same sweep (compared on resume), in its JSON form."""
-    return json.loads(json.dumps({"definition": defn, "mesh_sha256": mesh_sha256, "model": model.as_dict(),
-                                  "dataset_format": 1}, sort_keys=True))
+def identity(defn: dict, mesh_sha256: str, model, lining: "lining_mod.LiningSetup | None" = None) -> dict:
+    """What makes a sweep the same sweep (compared on resume), in its JSON form: the definition, mesh, model,
+    the dataset format and the lining setup (increments, centre, reach, the chooser's goal)."""
+    d = {"definition": defn, "mesh_sha256": mesh_sha256, "model": model.as_dict(), "dataset_format": DATASET_FORMAT}
+    d["lining"] = lining.as_dict() if lining else None
+    return json.loads(json.dumps(d, sort_keys=True))
 
 
 def provenance(mesh_sha256: str) -> dict:
@@ -69,28 +77,40 @@ def locked(out_dir: str):
 
 def run_sets(sim: Simulator, trajs, ids, out_dir: str, *, prov: dict, batch_size: int = BATCH_SIZE,
              step_budget: int = STEP_BUDGET, keep_heightmaps: bool = False, n_devices: int | None = None,
-             on_batch=None, shapes=None, min_vertices: dict | None = None) -> int:
+             on_batch=None, shapes=None, min_vertices: dict | None = None, lining=None) -> int:
     """Simulate sets (all of one path type) and write them as shards into out_dir. on_batch(n_sets,
     n_steps, wall_s) after each shard. shapes: Simulator.measure of trajs if already known.
     min_vertices: {points_per_circle: polygon size} at least (a Ray chunk gets the whole grid's, so every
-    chunk shares one compilation). Returns the number of real steps simulated."""
+    chunk shares one compilation). lining: the sweep's sweeps.lining.LiningSetup (or its as_dict; a Ray
+    chunk gets the whole sweep's); None: sweeps.lining.setup_for(trajs) with the default goal; False: NaN
+    lining columns (the benchmark's baseline, bench/sweep.py --no-lining). Returns the number of real steps
+    simulated."""
     n_dev = n_devices or jax.local_device_count()
     shapes = shapes if shapes is not None else measure(sim, trajs)
+    if lining is None:
+        lining = lining_mod.setup_for(sim.scene, trajs)
+    elif isinstance(lining, dict):
+        lining = lining_mod.LiningSetup.from_dict(lining)
+    per = max(1, -(-max(batch_size, n_dev) // n_dev))
+    columns = (lining_mod.LiningColumns(sim, lining, n_devices=n_dev, batch=per * n_dev) if lining is not False
+               else lining_mod.no_columns)
     total_steps = 0
     for ppc, members in sorted(by_points_per_circle(trajs).items()):
         group = [trajs[i] for i in members]
         group_shapes = [shapes[i] for i in members]
         steps = [s.n_steps_real for s in group_shapes]
         nv = max([s.n_vertices for s in group_shapes] + [(min_vertices or {}).get(ppc, 0)])
-        per = max(1, -(-max(batch_size, n_dev) // n_dev))
         budget = max(step_budget, padded(max(steps)))
         for batch in plan_batches(steps, max_sets=per * n_dev, max_steps=budget * n_dev):
             t0 = time.perf_counter()
             out = sim.run_many([group[i] for i in batch], shapes=[group_shapes[i] for i in batch], n_vertices=nv,
-                               n_total=budget, per_device=per, n_devices=n_dev, heightmaps=keep_heightmaps)
+                               n_total=budget, per_device=per, n_devices=n_dev,
+                               heightmaps=keep_heightmaps or lining is not False)
+            m = out.metrics
+            metrics = {**m, **columns(out.heightmaps, m["projection_time_s"], m["section_y_lo_m"], m["section_y_hi_m"])}
             hm = sim.to_mesh_order(out.heightmaps) if keep_heightmaps else None
             wall = time.perf_counter() - t0
-            dataset.write_batch(out_dir, [group[i] for i in batch], [ids[members[i]] for i in batch], out.metrics,
+            dataset.write_batch(out_dir, [group[i] for i in batch], [ids[members[i]] for i in batch], metrics,
                                 out.steps, provenance={**prov, "batch_wall_s": wall}, heightmaps=hm)
             total_steps += int(out.steps.sum())
             if on_batch:
@@ -117,9 +137,13 @@ def measure(sim: Simulator, trajs) -> list:
 
 def run_grid(sim: Simulator, defn: dict, out_dir: str, *, keep_heightmaps: bool = False,
              batch_size: int = BATCH_SIZE, step_budget: int = STEP_BUDGET, sweep_record: dict | None = None,
-             on_start=None, on_batch=None, runner=None) -> Summary:
+             on_start=None, on_batch=None, runner=None, goal=None, increment: float | None = None,
+             lining: bool = True) -> Summary:
     """Run (or resume) a grid sweep into out_dir with the local engine (or `runner`, same signature as
-    run_sets minus sim, for other backends). on_start(total, skipped, todo) before the first batch."""
+    run_sets minus sim, for other backends). on_start(total, skipped, todo) before the first batch.
+    goal (results.analysis.Goal, default Goal()): the lining increment chooser's mean target and coverage;
+    increment: a fixed lining increment (m) instead of the search (sweeps.lining.setup_for). lining=False:
+    NaN lining columns (a benchmark baseline only; its identity records no lining setup)."""
     from sweeps.grid import trajectories
 
     t0 = time.perf_counter()
@@ -129,7 +153,8 @@ def run_grid(sim: Simulator, defn: dict, out_dir: str, *, keep_heightmaps: bool 
     ids = [dataset.run_id(t, mesh_sha, model.as_dict()) for t in trajs]
     if len(set(ids)) != len(ids):
         raise dataset.SweepDirError("the grid repeats a parameter set")
-    record = {"identity": identity(defn, mesh_sha, model), "n_sets": len(trajs),
+    setup = lining_mod.setup_for(sim.scene, trajs, goal=goal, increment=increment) if lining else False
+    record = {"identity": identity(defn, mesh_sha, model, setup), "n_sets": len(trajs),
               "keep_heightmaps": keep_heightmaps, **(sweep_record or {})}
     dataset.check_dir(out_dir, record)           # before anything is written
     done = dataset.done_run_ids(out_dir)
@@ -145,7 +170,7 @@ def run_grid(sim: Simulator, defn: dict, out_dir: str, *, keep_heightmaps: bool 
         steps = 0
         if todo:
             kw = dict(prov=provenance(mesh_sha), batch_size=batch_size, step_budget=step_budget,
-                      keep_heightmaps=keep_heightmaps, on_batch=on_batch, shapes=shapes)
+                      keep_heightmaps=keep_heightmaps, on_batch=on_batch, shapes=shapes, lining=setup)
             if runner is None:
                 steps = run_sets(sim, [trajs[i] for i in todo], [ids[i] for i in todo], out_dir, **kw)
             else:

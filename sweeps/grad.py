@@ -306,7 +306,7 @@ def _identity(cfg: GradConfig, starts: np.ndarray, mesh_sha: str, model) -> dict
          "optimizer": cfg.optimizer, "learning_rate": cfg.learning_rate, "n_phases": cfg.n_phases,
          "tol_m": cfg.tol_m}
     return json.loads(json.dumps({"definition": d, "mesh_sha256": mesh_sha, "model": model.as_dict(),
-                                  "dataset_format": 1}, sort_keys=True))
+                                  "dataset_format": 2}, sort_keys=True))
 
 
 def done_starts(out_dir: str) -> dict:

@@ -20,7 +20,7 @@ from results import analysis
 from shotsim import ParamError, Simulator, Trajectory
 from shotsim.metrics import section_metrics
 
-GRID_GOAL = analysis.Goal(target_mean_cm=None, min_coverage=None, metric="nstd")   # the least combined nstd
+GRID_GOAL = analysis.Goal(target_mean_cm=None, min_coverage=None, metric="nstd", part="3/3")   # least combined nstd
 
 
 def _heightmaps(sim: Simulator, trajs, shapes=None) -> np.ndarray:
@@ -41,7 +41,10 @@ def offset_search(sim: Simulator, traj: Trajectory, increments, *, refine_steps:
     a results.analysis.Goal on the combined metrics: by default the least nstd, no constraint).
 
     Returns dict: single (metrics of one section), grid [(increment, nstd, mean_cm, coverage)], best
-    {increment, nstd, mean_cm, coverage, source: "grid" | "gradient"}, refine_trace [(increment, J)]."""
+    {increment, nstd, mean_cm, coverage, source: "grid" | "gradient", lining}, refine_trace [(increment, J)],
+    lining [{increment_m, lining_mean_cm, lining_std_cm, lining_nstd, lining_max_cm, lining_coverage,
+    advance_m_per_min}] per grid increment (the steady state of a whole run at that increment, beside the
+    two sections; `lining_at`)."""
     import jax
     import jax.numpy as jnp
 
@@ -53,9 +56,11 @@ def offset_search(sim: Simulator, traj: Trajectory, increments, *, refine_steps:
     traj = traj.validate()
     second = [dataclasses.replace(traj, y0=traj.y0 - d) for d in inc]
     shapes = sim.measure([traj] + second)                 # ParamError: a section off the mesh
-    h = _heightmaps(sim, [traj] + second, shapes)
+    out = sim.run_many([traj] + second, shapes=shapes)
+    h = np.asarray(out.heightmaps, np.float64)
     h1 = h[0]
     single = _combined(sim, h1)
+    t_proj = float(out.metrics["projection_time_s"][0])
     grid = []
     for d, h2 in zip(inc, h[1:]):
         m = _combined(sim, h1 + h2)
@@ -107,7 +112,35 @@ def offset_search(sim: Simulator, traj: Trajectory, increments, *, refine_steps:
         if m["nstd"] < best["nstd"]:
             best = {"increment": d, "nstd": m["nstd"], "mean_cm": m["mean_cm"], "coverage": m["coverage"],
                     "source": "gradient"}
-    return {"single": single, "grid": grid, "best": best, "refine_trace": trace}
+    lin = lining_at(sim, traj, h1, [g[0] for g in grid] + [best["increment"]], t_proj)
+    best["lining"] = lin.pop()
+    return {"single": single, "grid": grid, "best": best, "refine_trace": trace, "lining": lin}
+
+
+def lining_at(sim: Simulator, traj: Trajectory, h, increments, projection_time_s: float) -> list[dict]:
+    """The lining columns (sweeps.lining.LINING_COLUMNS) of one section's layer h (nf,) sorted order at
+    each increment (m): a plan centred on traj.y0 reaching the layer's ends (shotsim.lining). Raises
+    sweeps.lining.LiningError for an increment wider than the mesh allows around y0."""
+    import jax.numpy as jnp
+
+    from shotsim.lining import advance_m_per_min, lining_metrics, lining_plan, lining_reach
+    from shotsim.metrics import section_bounds
+    from sweeps.lining import check_increment
+
+    for d in increments:
+        check_increment(d, sim.scene.y_range, traj.y0, flag="the offset increment")
+    hj = jnp.asarray(h, jnp.float32)
+    y_lo, y_hi = (float(v) for v in section_bounds(hj, sim.dev.face_y))
+    reach = lining_reach(y_lo, y_hi, traj.y0) if np.isfinite(y_lo + y_hi) else 0.1
+    plan = lining_plan(sim.dev, sim.layout, np.asarray(increments, np.float64), centre_m=traj.y0, reach_m=reach)
+    m = {k: np.asarray(v, np.float64) for k, v in lining_metrics(plan, hj).items()}
+    out = []
+    for i, d in enumerate(increments):
+        row = {"increment_m": float(d)}
+        row.update({"lining_" + k: float(m[k][i]) for k in ("mean_cm", "std_cm", "nstd", "max_cm", "coverage")})
+        row["advance_m_per_min"] = float(advance_m_per_min(float(d), projection_time_s))
+        out.append(row)
+    return out
 
 
 def run_sections(sim: Simulator, traj: Trajectory, n_sections: int, increment: float, *, on_post_mesh: bool = False,

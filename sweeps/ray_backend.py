@@ -89,12 +89,13 @@ def _where() -> str:
 
 
 def run_chunk(scene_path: str, model, traj_dicts, ids, out_dir: str, *, prov: dict, batch_size: int,
-              step_budget: int, keep_heightmaps: bool, min_vertices=None) -> tuple[int, int, float]:
+              step_budget: int, keep_heightmaps: bool, min_vertices=None, lining=None) -> tuple[int, int, float]:
     """Simulate one chunk on this process and write its shards into out_dir: the body of a Ray worker
     call (plain Python: it also runs in-process). Returns (n_sets, n_steps, wall_s).
 
     min_vertices: {points_per_circle: the grid's largest polygon size}: the chunk's batches get the grid's
-    shapes, so that all chunks share one compilation."""
+    shapes, so that all chunks share one compilation. lining: the sweep's LiningSetup as a dict (every
+    chunk gets the whole sweep's: one plan, one compilation)."""
     t0 = time.perf_counter()
     if not os.path.exists(scene_path):
         raise FileNotFoundError(f"scene file {scene_path} not found on {_where()}: the scene and DIR must be "
@@ -118,7 +119,7 @@ def run_chunk(scene_path: str, model, traj_dicts, ids, out_dir: str, *, prov: di
     prov = {**prov, **engine.provenance(mesh_sha)}     # this worker's device and versions
     steps = engine.run_sets(sim, trajs, list(ids), out_dir, prov=prov, batch_size=batch_size,
                             step_budget=step_budget, keep_heightmaps=keep_heightmaps, n_devices=1,
-                            min_vertices={int(k): int(v) for k, v in (min_vertices or {}).items()})
+                            min_vertices={int(k): int(v) for k, v in (min_vertices or {}).items()}, lining=lining)
     return len(trajs), int(steps), time.perf_counter() - t0
 
 
@@ -276,7 +277,7 @@ class RayRunner:
 
     # the run ------------------------------------------------------------------------------------------
     def __call__(self, trajs, ids, out_dir, *, prov, batch_size, step_budget, keep_heightmaps, on_batch=None,
-                 shapes=None):
+                 shapes=None, lining=None):
         """engine.run_sets' signature minus sim: shapes (the driver's Simulator.measure of trajs, as
         run_grid passes them) plan the chunks by exact step counts; the workers measure again on their
         own device (their step counts are the ones that size their batches)."""
@@ -308,8 +309,12 @@ class RayRunner:
                                      exact=shapes is not None, max_sets=self.chunk_sets)
         chunks.sort(key=lambda c: -sum(steps[i] for i in c))      # the longest first: a short tail
         self.last_plan, self.last_budget = chunks, budget
+        if lining is None and self.sim is not None:
+            from sweeps.lining import setup_for
+            lining = setup_for(self.sim.scene, trajs)
         kw = dict(prov=prov, batch_size=batch_size, step_budget=budget, keep_heightmaps=keep_heightmaps,
-                  min_vertices=min_vertices)
+                  min_vertices=min_vertices, lining=None if lining is None else
+                  (lining if isinstance(lining, (dict, bool)) else lining.as_dict()))
         model_ref = ray.put(self.model)
         workers = self._ensure_workers(ray, min(n_workers, len(chunks)), opts)
         total_steps = 0

@@ -17,20 +17,27 @@ import pytest
 from results import analysis, plots
 from results.analysis import DatasetError, Goal, NoMatchError
 from sweeps.dataset import metrics_schema
+from sweeps.lining import LINING_COLUMNS
 
-REAL_GOAL = Goal(target_mean_cm=2.0, tol_cm=0.6, min_coverage=0.8)   # the coarse sweep's means are 1-2.6 cm
+REAL_GOAL = Goal(target_mean_cm=2.0, tol_cm=0.6, min_coverage=0.8, part="3/3")   # one section: means 1-2.6 cm
 
 
 # ------------------------------------------------------------------------------------------ crafted data
 def crafted_row(run_id, *, path="straight-circles", speed=0.5, radius=0.3, frequency=5.0, mean=5.0, cov=0.95,
-                nstd=0.4, time_s=200.0, width=1.0, p13=None, **params):
-    """A full metrics row; every part equals the whole unless p13 = (mean, cov, nstd) for the 1/3 part."""
+                nstd=0.4, time_s=200.0, width=1.0, p13=None, lin=None, increment=None, **params):
+    """A full metrics row; every part equals the whole unless p13 = (mean, cov, nstd) for the 1/3 part; the
+    lining columns equal the whole section at increment = the width (sections side by side) unless lin =
+    (mean, cov, nstd) and increment are given."""
     row = {"run_id": run_id, "path": path, "speed": speed, "radius": radius, "frequency": frequency,
            "points_per_circle": 16, "h_dist": 0.0, "v_dist": 0.0, "y0": 0.0, "z_start": 0.5, "dt": 0.2,
            "period": 3.0, "duty": 2.0 / 3.0, "flow_high": 4.0, "phase": 0.0, **params}
     for sfx, (m, c, n) in (("", (mean, cov, nstd)), ("_2_3", (mean, cov, nstd)), ("_1_3", p13 or (mean, cov, nstd))):
         row.update({"mean_cm" + sfx: m, "std_cm" + sfx: n * m, "nstd" + sfx: n, "max_cm" + sfx: 2 * m,
                     "coverage" + sfx: c})
+    lm, lc, ln = lin or (mean, cov, nstd)
+    inc = width if increment is None else increment
+    row.update(lining_mean_cm=lm, lining_std_cm=ln * lm, lining_nstd=ln, lining_max_cm=2 * lm, lining_coverage=lc,
+               increment_m=inc, advance_m_per_min=inc / time_s * 60.0)
     row.update(section_width_m=width, section_y_lo_m=-width / 2, section_y_hi_m=width / 2,
                projection_time_s=time_s, steps=int(time_s / 0.2), mesh_sha256="m" * 64, shotsim_version="0",
                jax_version="0", device_kind="cpu", batch_wall_s=1.0, batch_id="b", created_unix_s=0.0)
@@ -90,6 +97,39 @@ def test_select_picks_the_known_row(table, goal, where, expect):
     assert analysis.select(table, goal, where)["run_id"] == expect
 
 
+def test_lining_is_the_default_basis(tmp_path):
+    """Goal() ranks by the lining columns (lining mean within tol, lining coverage >= min, least lining
+    nstd); --part 3/3 is the single section; a dataset without the lining columns (format 1) gets one
+    LiningMissingError line for the lining, in a mix too, but still ranks by a section part."""
+    rows = [crafted_row("s1", mean=5.0, cov=0.95, nstd=0.30, lin=(5.2, 0.99, 0.25), increment=0.9),
+            crafted_row("s2", mean=5.1, cov=0.95, nstd=0.40, lin=(4.9, 0.97, 0.15), increment=0.5),
+            crafted_row("s3", mean=5.0, cov=0.95, nstd=0.20, lin=(6.0, 0.99, 0.10), increment=0.3)]
+    d = write_crafted(tmp_path / "new", rows_a=rows, rows_b=[])
+    t = analysis.load(d)
+    assert analysis.select(t)["run_id"] == "s2"                   # s3's lining mean misses the band
+    assert analysis.select(t, Goal(part="3/3"))["run_id"] == "s3"
+    assert analysis.select(t, Goal(tol_cm=1.0))["run_id"] == "s3"
+    assert analysis.metric_column("coverage", "lining") == "lining_coverage"
+    s = analysis.summary(analysis.select(t), Goal())
+    assert s["lining"] == {"increment_m": 0.5, "mean_cm": 4.9, "std_cm": pytest.approx(0.735), "nstd": 0.15,
+                           "max_cm": 9.8, "coverage": 0.97, "advance_m_per_min": pytest.approx(0.15)}
+    assert analysis.load(d)["advance_m_per_min"].to_pylist() == pytest.approx([0.27, 0.15, 0.09])   # stored
+    old_schema = pa.schema([f for f in metrics_schema() if f.name not in LINING_COLUMNS])
+    old = tmp_path / "old"
+    os.makedirs(old / "metrics")
+    pq.write_table(pa.Table.from_pylist([{k: v for k, v in crafted_row("o1").items() if k not in LINING_COLUMNS}],
+                                        schema=old_schema), str(old / "metrics" / "part-o.parquet"))
+    for dirs in (str(old), [d, str(old)]):
+        with pytest.raises(analysis.LiningMissingError) as e:
+            analysis.select(analysis.load(dirs))
+        assert str(old) in str(e.value) and "rerun the sweep" in str(e.value) and "\n" not in str(e.value)
+        assert str(e.value).count(str(old)) == 1 and d not in str(e.value)
+    only_old = analysis.load(str(old))
+    assert analysis.select(only_old, Goal(part="3/3"))["run_id"] == "o1"
+    assert only_old["advance_m_per_min"].to_pylist() == pytest.approx([1.0 / 200 * 60])    # width / time
+    assert analysis.summary(analysis.select(only_old, Goal(part="3/3")))["lining"] is None
+
+
 def test_no_row_meets_the_constraints(table):
     with pytest.raises(NoMatchError) as e:
         analysis.select(table, Goal(target_mean_cm=50.0))
@@ -97,6 +137,9 @@ def test_no_row_meets_the_constraints(table):
     assert "\n" not in msg
     assert "mean 50 ± 0.5 cm" in msg and "7 rows" in msg and "0 within the mean band" in msg
     assert "means span 4.00..5.60 cm" in msg
+    assert "closest: a2 misses the mean by 43.90 cm, coverage by 0.000" in msg      # 50 - 0.5 - 5.6
+    with pytest.raises(NoMatchError, match=r"closest: b7 misses the mean by 0\.00 cm, coverage by 0\.450"):
+        analysis.select(table, Goal(target_mean_cm=4.0, min_coverage=1.45))
     with pytest.raises(NoMatchError, match="0 rows"):
         analysis.select(table, Goal(), ["speed>9"])
 
@@ -284,6 +327,32 @@ def test_every_plot_kind_renders(real, tmp_path):
     assert all(dominated(a) for a in set(pts) - set(tr["front_run_ids"]))
 
 
+def test_pareto_renders_the_lining_front(real, tmp_path):
+    """pareto: lining nstd against the advance rate (more is better) for the default goal on the lining;
+    the chosen set (the lining-best row, starred) is on the front; no front set is dominated, every other
+    set meeting the goal is."""
+    t = real["table"]
+    out = tmp_path / "pareto.png"
+    info = plots.plot("pareto", str(out), t, Goal(), size_px=(640, 480))
+    img = _png(out)
+    assert img.shape[:2] == (480, 640)
+    _assert_busy(img)
+    best = analysis.select(t, Goal())
+    assert info["chosen_run_id"] == best["run_id"] and info["chosen_increment_m"] == pytest.approx(best["increment_m"])
+    assert info["chosen_run_id"] in info["front_run_ids"]
+    pts = {r["run_id"]: (-r["advance_m_per_min"], r["lining_nstd"])
+           for r in t.filter(pa.array(Goal().meets(t))).to_pylist()}
+    assert info["n_meeting"] == len(pts) >= 2
+
+    def dominated(a):
+        return any(b != a and pts[b][0] <= pts[a][0] and pts[b][1] <= pts[a][1] and pts[b] != pts[a] for b in pts)
+
+    assert all(not dominated(a) for a in info["front_run_ids"])
+    assert all(dominated(a) for a in set(pts) - set(info["front_run_ids"]))
+    # whatever the goal's part, the y axis is the lining's (the section's part picks no other chosen set here)
+    assert plots.plot("pareto", str(out), t, Goal(part="3/3"), size_px=(640, 480))["front_run_ids"] == info["front_run_ids"]
+
+
 def test_heightmap_picture_follows_the_heightmap(real, tmp_path):
     """Sample the pixel at each drawn face's centroid and invert the colour map: the thickness read back from
     the picture matches the face's thickness (grey = 0)."""
@@ -330,7 +399,7 @@ def test_plot_errors(real, tmp_path):
     with pytest.raises(DatasetError, match="tradeoff x must be one of"):
         plots.plot("tradeoff", str(tmp_path / "x.png"), t, x="steps")
     with pytest.raises(NoMatchError):
-        plots.plot("ranked", str(tmp_path / "x.png"), t, Goal(), constrained=True)    # means are ~2 cm here
+        plots.plot("ranked", str(tmp_path / "x.png"), t, Goal(part="3/3"), constrained=True)    # means are ~2 cm here
     assert not os.path.exists(tmp_path / "x.png")
 
 

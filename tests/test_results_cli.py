@@ -12,7 +12,7 @@ from matplotlib.image import imread
 from cli_util import assert_one_error_line, call
 from test_results import crafted  # noqa: F401 (the crafted dataset fixture)
 
-REAL_GOAL = ["--target-mean-cm", 2.0, "--tol-cm", 0.6, "--min-coverage", 0.8]
+REAL_GOAL = ["--target-mean-cm", 2.0, "--tol-cm", 0.6, "--min-coverage", 0.8, "--part", "3/3"]   # one section
 
 
 @pytest.fixture(scope="module")
@@ -56,12 +56,34 @@ def test_best_prints_the_chosen_row(crafted, tmp_path):
     assert rows["3/3"] == ["5.00", "2.00", "0.400", "10.00", "0.950"]
     assert json.loads(p.read_text())["params"]["speed"] == 0.5
     assert json.loads(p.read_text()) == best_json(crafted)
+    assert "lining   increment 1.100 m: mean 5.00 cm, nstd 0.400, max 10.00 cm, coverage 0.950, advance 0.226 m/min" in out
+
+
+def test_best_without_lining_columns(tmp_path):
+    """A dataset written before the lining columns: one line saying how to get them (rerun the sweep), exit 2;
+    --part 3/3 still ranks its single sections."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from sweeps.dataset import metrics_schema
+    from sweeps.lining import LINING_COLUMNS
+    from test_results import crafted_row
+
+    d = tmp_path / "old"
+    os.makedirs(d / "metrics")
+    schema = pa.schema([f for f in metrics_schema() if f.name not in LINING_COLUMNS])
+    pq.write_table(pa.Table.from_pylist([{k: v for k, v in crafted_row("o1").items() if k not in LINING_COLUMNS}],
+                                        schema=schema), str(d / "metrics" / "part-o.parquet"))
+    for cmd in (["best"], ["plot", "--kind", "pareto", "--out", tmp_path / "p.png"], ["report", "--out", tmp_path / "r.html"]):
+        rc, out, err = call(["results", cmd[0], d, *cmd[1:]])
+        assert_one_error_line(rc, err, f"{d}: no lining columns", "rerun the sweep", "--part 3/3")
+    assert best_json(d, "--part", "3/3")["run_id"] == "o1"
 
 
 def test_best_no_row_meets(crafted):
     rc, out, err = call(["results", "best", crafted, "--target-mean-cm", 50])
-    assert_one_error_line(rc, err, "no row meets mean 50 ± 0.5 cm, coverage ≥ 0.9, minimise nstd", "7 rows",
-                          "0 within the mean band")
+    assert_one_error_line(rc, err, "no row meets mean 50 ± 0.5 cm, coverage ≥ 0.9, minimise nstd (lining)", "7 rows",
+                          "0 within the mean band", "closest: a2 misses the mean by 43.90 cm, coverage by 0.000")
     assert out == ""
     rc, _, err = call(["results", "best", crafted, "--where", "speed>9"])
     assert_one_error_line(rc, err, "no row", "passes the filters")
@@ -97,12 +119,20 @@ def test_out_params_runs_through_simulate(real, tmp_path):
             assert m["sections"][part][k] == pytest.approx(v, rel=1e-4, abs=1e-6), (part, k)
     assert m["projection_time_s"] == pytest.approx(chosen["projection_time_s"], rel=1e-6)
     assert m["steps"] == chosen["steps"]
+    # the lining simulate predicts from the section is the row's (same goal, same heightmap)
+    lin = best_json(real["dir"], "--out-params", p)["lining"]
+    rc, out, err = call(["simulate", "--mesh", real["mesh"], "--params", p, "--out", tmp_path / "sim2", "--json"])
+    m = json.loads(out)["lining"]
+    assert m["increment_m"] == lin["increment_m"] and m["fixed"] is False and m["meets_goal"] is True
+    for k in ("mean_cm", "std_cm", "nstd", "max_cm", "coverage", "advance_m_per_min"):
+        assert m[k] == pytest.approx(lin[k], rel=1e-4), k
 
 
 @pytest.mark.parametrize("kind, extra, size", [
     ("heightmap", ["--size", "640x400"], (640, 400)),              # scene rebuilt from sweep.json
     ("tradeoff", ["--x", "advance_m_per_min"], (1200, 800)),
     ("params3d", ["--axes", "frequency,radius,speed"], (1200, 1000)),
+    ("pareto", [], (1200, 800)),
 ])
 def test_plot(real, tmp_path, kind, extra, size):
     out = tmp_path / f"{kind}.png"
@@ -113,7 +143,7 @@ def test_plot(real, tmp_path, kind, extra, size):
 
 
 def test_plot_constrained_without_rows(real, tmp_path):
-    rc, _, err = call(["results", "plot", real["dir"], "--kind", "ranked", "--constrained",
+    rc, _, err = call(["results", "plot", real["dir"], "--kind", "ranked", "--constrained", "--part", "3/3",
                        "--out", tmp_path / "r.png"])
     assert_one_error_line(rc, err, "no row meets mean 5 ± 0.5 cm")
     assert not os.path.exists(tmp_path / "r.png")
@@ -124,9 +154,10 @@ def test_report(real, tmp_path):
     rc, stdout, err = call(["results", "report", real["dir"], *REAL_GOAL, "--out", out, "--top", 5])
     assert rc == 0, err
     text = out.read_text()
-    assert stdout.splitlines()[0].startswith("report   8 sets, 6 images")
+    assert stdout.splitlines()[0].startswith("report   8 sets, 8 images")            # the pareto plot too
     assert "best     straight-circles: " in stdout
-    assert text.count("<img ") == 6 and "data:image/png;base64," in text
+    assert text.count("<img ") == 8 and "data:image/png;base64," in text
+    assert "lining nstd against advance rate" in text and "lining increment [m]" in text
 
 
 def test_cli_choices_match_the_plots_module():
@@ -144,7 +175,10 @@ def test_goal_flags_default_to_the_goal():
     from results.analysis import Goal
     from shotsim_cli import args
 
-    assert args.GOAL_DEFAULTS == dataclasses.asdict(Goal())
+    from results.analysis import GOAL_PARTS
+
+    assert args.GOAL_DEFAULTS == dataclasses.asdict(Goal()) and Goal().part == "lining"
+    assert args.GOAL_PARTS == GOAL_PARTS
     p = argparse.ArgumentParser()
     args.add_goal_arguments(p)
     assert args.goal_from_args(p.parse_args([])) == Goal()

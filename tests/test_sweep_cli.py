@@ -222,11 +222,16 @@ def test_bad_arguments(work, mesh, grid8):
         (["--grid", grid8, "--address", "127.0.0.1:6379"], "--address needs --backend ray"),
         (["--grid", grid8, "--batch", "0"], "positive integer"),
         (["--grid", grid8, "--backend", "dask"], "invalid choice"),
+        (["--grid", grid8, "--increment", "0"], "--increment must be > 0 m, got 0"),
+        (["--grid", grid8, "--increment", "-0.3"], "--increment must be > 0 m, got -0.3"),
+        (["--grid", grid8, "--min-coverage", "1.5"], "--min-coverage must be in [0, 1]"),
     ]
     for extra, needle in cases:
         rc, out, err = call(["sweep", "grid", *extra, "--mesh", mesh, "--out", out_dir])
         assert_one_error_line(rc, err, needle)
         assert out == ""
+    rc, out, err = call(["sweep", "grid", "--grid", grid8, "--mesh", mesh, "--out", out_dir, "--increment", 1.99])
+    assert_one_error_line(rc, err, "--increment 1.99 m is wider than the mesh allows", "at most 1.989 m")
     rc, _, err = call(["sweep"])
     assert_one_error_line(rc, err, "SUBCOMMAND")
     rc, _, err = call(["sweep", "grid", "--grid", grid8])

@@ -56,12 +56,78 @@ def test_sweep_rows_equal_single_simulations(coarse_scene, tmp_path):
         for name in dataset.METRIC_COLUMNS + ("projection_time_s", "section_width_m"):
             assert row[name] == pytest.approx(float(out.metrics[name]), rel=1e-5, abs=1e-6), name
         assert row["section_y_lo_m"] == pytest.approx(float(out.metrics["section_y_lo_m"]), abs=1e-6)
+    _assert_lining_columns(sim, defn, rows, str(tmp_path / "sw"))
     # the same sweep again: nothing to do
     s2 = engine.run_grid(sim, defn, str(tmp_path / "sw"))
     assert (s2.computed, s2.skipped) == (0, 8)
     # a different definition in the same directory is refused
     with pytest.raises(dataset.SweepDirError, match="different sweep"):
         engine.run_grid(sim, grid.normalize({**SMALL, "fixed": {"duty": 0.5}}), str(tmp_path / "sw"))
+
+
+def _assert_lining_columns(sim, defn, rows, out_dir):
+    """Every row's lining columns equal shotsim.lining on the set's own heightmap (single-set kernel), with
+    the sweep's one plan (sweep.json's lining setup) and the default goal's chooser."""
+    import json
+
+    import jax.numpy as jnp
+
+    from shotsim.lining import advance_m_per_min, choose_increment, lining_metrics, lining_plan
+    from sweeps.lining import LINING_COLUMNS, LiningSetup
+
+    with open(os.path.join(out_dir, "sweep.json")) as fh:
+        setup = LiningSetup.from_dict(json.load(fh)["identity"]["lining"])
+    assert setup.increments[0] == 0.1 and setup.increments[-1] == 1.05 and len(setup.increments) == 20
+    assert (setup.centre_m, setup.reach_m, setup.target_mean_cm, setup.min_coverage) == (0.0, 0.6, 5.0, 0.9)
+    plan = lining_plan(sim.dev, sim.layout, np.array(setup.increments), centre_m=0.0, reach_m=setup.reach_m)
+    model = sim.layout.model.as_dict()
+    trajs = grid.trajectories(defn)
+    h = jnp.stack([sim.run(t).heightmap for t in trajs])
+    lin = lining_metrics(plan, h)
+    best = choose_increment(lin)
+    assert bool(np.all(lin["in_reach"]))
+    for i, t in enumerate(trajs):
+        row = rows[dataset.run_id(t, sim.scene.mesh_sha256, model)]
+        assert set(LINING_COLUMNS) <= set(row)
+        assert row["increment_m"] == pytest.approx(float(best["increment_m"][i]), abs=1e-6)
+        assert row["increment_m"] <= float(lin["section_width_m"][i]) + 1e-6
+        for k in ("mean_cm", "std_cm", "nstd", "max_cm", "coverage"):
+            assert row["lining_" + k] == pytest.approx(float(best[k][i]), rel=2e-5, abs=1e-6), k
+        assert row["advance_m_per_min"] == pytest.approx(
+            float(advance_m_per_min(best["increment_m"][i], row["projection_time_s"])), rel=1e-5)
+    assert sum(bool(x) for x in best["meets_goal"]) >= 4                  # the goal is met with real overlap
+    assert min(r["increment_m"] for r in rows.values()) < 0.5
+
+
+def test_old_format_dataset_is_refused(coarse_scene, tmp_path):
+    """A DIR written before the lining columns (dataset_format 1) is never resumed into: one line saying
+    so and what to do; a different lining setup (goal, --increment) is a different sweep."""
+    import json
+
+    sim = Simulator(coarse_scene)
+    defn = grid.normalize({"path": "straight", "vary": {"speed": [0.5]}})
+    out = tmp_path / "old"
+    out.mkdir()
+    ident = engine.identity(defn, coarse_scene.mesh_sha256, sim.layout.model)
+    ident["dataset_format"] = 1
+    del ident["lining"]
+    (out / "sweep.json").write_text(json.dumps({"identity": ident, "n_sets": 1}))
+    with pytest.raises(dataset.SweepDirError) as e:
+        engine.run_grid(sim, defn, str(out))
+    msg = str(e.value)
+    assert "format 1 (written before the lining columns" in msg and "rerun the sweep into a new --out" in msg
+    assert "\n" not in msg and not (out / "metrics").exists()
+    from results.analysis import Goal
+    from sweeps import lining
+
+    s1 = lining.setup_for(coarse_scene, grid.trajectories(defn))
+    assert s1 == lining.setup_for(coarse_scene, grid.trajectories(defn), goal=Goal())
+    assert s1 != lining.setup_for(coarse_scene, grid.trajectories(defn), goal=Goal(target_mean_cm=6.0))
+    fixed = lining.setup_for(coarse_scene, grid.trajectories(defn), increment=0.3)
+    assert fixed.increments == (0.3,) and fixed.fixed
+    for bad, needle in ((0.0, "must be > 0"), (-0.2, "must be > 0"), (1.99, "wider than the mesh allows")):
+        with pytest.raises(lining.LiningError, match=needle):
+            lining.setup_for(coarse_scene, grid.trajectories(defn), increment=bad)
 
 
 def test_kill_and_resume(tmp_path):

@@ -1,0 +1,235 @@
+"""The lining columns of sweep rows (issue 12; shotsim.lining, docs/lining.md): per set, the steady-state
+lining of a run of its sections at the increment that best meets the goal, computed per batch on the
+heightmaps the batch has just simulated (jitted, the sets vmapped and sharded over the devices like the
+simulation), with ONE `LiningSetup` per sweep so that every batch shares one plan and one compilation.
+
+Columns (float64, `LINING_COLUMNS`): lining_mean_cm, lining_std_cm, lining_nstd, lining_max_cm,
+lining_coverage (the lining metrics at the chosen increment), increment_m (m) and advance_m_per_min
+(= increment / projection time x 60). Where no increment meets the goal they are the metrics of the one that
+misses it least (shotsim.lining.choose_increment); a set that deposits nothing has NaN metrics.
+
+The setup is built on the driver before the first batch from the sweep's trajectories alone (no
+simulation): the period's centre is the middle of the sets' y0, the copies' reach a bound on every layer's
+extent (`LAYER_MARGIN_M` beyond the path), the increment grid `shotsim.lining.default_increments` up to a
+bound on the widest section (`FOOTPRINT_M` beyond the path) and no wider than the mesh allows around the
+centre; or the one increment of `--increment DY`. A set whose layer nevertheless reaches beyond the reach
+is recomputed with a reach from its own section bounds (a second compilation, rare).
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import jax
+import numpy as np
+
+LINING_COLUMNS = ("lining_mean_cm", "lining_std_cm", "lining_nstd", "lining_max_cm", "lining_coverage",
+                  "increment_m", "advance_m_per_min")
+LAYER_MARGIN_M = 0.30   # the deposit reaches < 0.29 m beyond the path on the default tunnel (tests/test_lining.py)
+FOOTPRINT_M = 0.234     # its half-width beyond the path on a perpendicular wall at 1.5 m (shotsim.objective)
+
+
+class LiningError(ValueError):
+    """An increment the lining cannot use (<= 0, or a period wider than the mesh allows)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class LiningSetup:
+    """What a sweep's lining columns depend on (stored in sweep.json's identity): the increment grid (m;
+    one value when fixed), the period's centre and the copies' reach (m), and the goal of the chooser
+    (results.analysis.Goal's mean target +- tol, cm, and minimum coverage; None: no constraint)."""
+
+    increments: tuple
+    centre_m: float
+    reach_m: float
+    target_mean_cm: float | None = 5.0
+    tol_cm: float = 0.5
+    min_coverage: float | None = 0.9
+    fixed: bool = False
+
+    def as_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["increments"] = [float(x) for x in self.increments]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "LiningSetup":
+        return cls(**{**d, "increments": tuple(float(x) for x in d["increments"])})
+
+    def goal_kw(self) -> dict:
+        return dict(target_mean_cm=self.target_mean_cm, tol_cm=self.tol_cm, min_coverage=self.min_coverage)
+
+
+def layer_extent(trajs, margin_m: float = LAYER_MARGIN_M):
+    """A priori y bounds (m, (B,) each) of the layers of trajectories: the path's y range (y0 -+ (h_dist / 2 for
+    a zigzag + radius for circles)) widened by margin_m."""
+    half = np.array([margin_m + (t.radius if t.has_circles else 0.0) + (0.5 * t.h_dist if t.is_zigzag else 0.0)
+                     for t in trajs])
+    y0 = np.array([t.y0 for t in trajs], np.float64)
+    return y0 - half, y0 + half
+
+
+def max_increment(y_range, centre_m: float, edge_m: float | None = None) -> float:
+    """The widest period (m) whose window around centre_m stays on a mesh spanning y_range (m)."""
+    from shotsim.lining import DEFAULT_EDGE_M
+
+    edge = DEFAULT_EDGE_M if edge_m is None else edge_m
+    return 2.0 * min(centre_m - y_range[0], y_range[1] - centre_m) - edge - 1e-3
+
+
+def check_increment(increment: float, y_range, centre_m: float, *, flag: str = "--increment") -> float:
+    """increment (m) if the lining can use it around centre_m on a mesh spanning y_range; else LiningError."""
+    d = float(increment)
+    if not (math.isfinite(d) and d > 0):
+        raise LiningError(f"{flag} must be > 0 m, got {increment:g}")
+    top = max_increment(y_range, centre_m)
+    if d > top:
+        raise LiningError(f"{flag} {d:g} m is wider than the mesh allows: one period around y {centre_m:g} m must "
+                          f"stay on the mesh (y {y_range[0]:.2f}..{y_range[1]:.2f} m), so at most {max(top, 0):.3f} m")
+    return d
+
+
+def setup_for(scene, trajs, *, goal=None, increment: float | None = None, extra_increments=()) -> LiningSetup:
+    """The LiningSetup of a sweep over `trajs` on `scene`: see the module docstring. goal: a
+    results.analysis.Goal (default Goal()): only its mean target, tolerance and coverage are used.
+    increment: a fixed increment (m) instead of the grid search (LiningError if <= 0 or too wide).
+    extra_increments: values added to the grid (a gradient sweep's optimised increments)."""
+    from shotsim.lining import default_increments, lining_reach
+
+    trajs = list(trajs)
+    y_range = tuple(float(v) for v in scene.y_range)
+    y0 = np.array([t.y0 for t in trajs], np.float64)
+    centre = float(round(0.5 * (y0.min() + y0.max()), 6))
+    lo, hi = layer_extent(trajs)
+    reach = lining_reach(lo, hi, centre)
+    if increment is not None:
+        incs, fixed = (check_increment(increment, y_range, centre),), True
+    else:
+        wlo, whi = layer_extent(trajs, FOOTPRINT_M)
+        top = min(float(np.max(whi - wlo)), max_increment(y_range, centre))
+        grid = default_increments(top) if top >= 0.1 else np.array([max(top, 0.01)])
+        extra = [float(x) for x in extra_increments if 0 < float(x) <= max_increment(y_range, centre)]
+        incs, fixed = tuple(sorted(set(np.round(np.concatenate([grid, extra]), 6).tolist()))), False
+    g = goal
+    kw = {} if g is None else dict(target_mean_cm=g.target_mean_cm, tol_cm=float(g.tol_cm),
+                                   min_coverage=g.min_coverage)
+    return LiningSetup(increments=incs, centre_m=centre, reach_m=round(float(reach), 6), fixed=fixed, **kw)
+
+
+def _plan(sim, setup: LiningSetup, reach_m: float | None = None):
+    from shotsim.lining import lining_plan
+
+    return lining_plan(sim.dev, sim.layout, np.asarray(setup.increments), centre_m=setup.centre_m,
+                       reach_m=setup.reach_m if reach_m is None else reach_m)
+
+
+@functools.partial(jax.jit, static_argnames=("goal", "n_devices"))
+def _columns(plan, h, projection_time_s, *, goal: tuple, n_devices: int):
+    """The lining columns of a batch: h (B, nf) m sorted order, projection_time_s (B,) s; B a multiple of
+    n_devices. Returns dict of (B,): the chosen increment's metrics, advance, in_reach."""
+    from shotsim.lining import advance_m_per_min, choose_increment, lining_metrics
+
+    target, tol, cov = goal
+
+    def body(plan, h, t):
+        lin = lining_metrics(plan, h)
+        best = choose_increment(lin, target_mean_cm=target, tol_cm=tol, min_coverage=cov)
+        out = {"lining_" + k: best[k] for k in ("mean_cm", "std_cm", "nstd", "max_cm", "coverage")}
+        out.update(increment_m=best["increment_m"], advance_m_per_min=advance_m_per_min(best["increment_m"], t),
+                   in_reach=lin["in_reach"])
+        return out
+
+    mesh = jax.sharding.Mesh(np.array(jax.devices()[:n_devices]), ("d",))
+    P = jax.sharding.PartitionSpec
+    return jax.shard_map(body, mesh=mesh, in_specs=(P(), P("d"), P("d")), out_specs=P("d"),
+                         check_vma=False)(plan, h, projection_time_s)
+
+
+class LiningColumns:
+    """The lining columns of batches on one Simulator for one LiningSetup (the plan built once).
+
+    Call with h (B, nf) m sorted face order (numpy), projection_time_s (B,) s and the §6 section bounds
+    y_lo, y_hi (B,) m (for the rare set beyond the reach): dict LINING_COLUMNS -> (B,) float64."""
+
+    def __init__(self, sim, setup: LiningSetup, *, n_devices: int | None = None, batch: int = 0):
+        self.sim, self.setup = sim, setup
+        self.n_dev = n_devices or jax.local_device_count()
+        self.plan = _plan(sim, setup)
+        self.batch = batch                # pad every call to at least this many sets (one compilation)
+        self.goal = (setup.target_mean_cm, float(setup.tol_cm), setup.min_coverage)
+
+    def _run(self, plan, h, t):
+        B = h.shape[0]
+        n = max(self.batch, B)
+        n = -(-n // self.n_dev) * self.n_dev
+        hp = np.zeros((n, h.shape[1]), np.float32)
+        hp[:B] = h
+        tp = np.ones(n, np.float32)
+        tp[:B] = t
+        out = _columns(plan, hp, tp, goal=self.goal, n_devices=self.n_dev)
+        return {k: np.asarray(v)[:B] for k, v in out.items()}
+
+    def __call__(self, h, projection_time_s, y_lo=None, y_hi=None) -> dict:
+        from shotsim.lining import lining_reach
+
+        h = np.asarray(h, np.float32)
+        out = self._run(self.plan, h, np.asarray(projection_time_s, np.float32))
+        far = ~out.pop("in_reach")
+        if far.any() and y_lo is not None:
+            lo, hi = np.asarray(y_lo)[far], np.asarray(y_hi)[far]
+            ok = np.isfinite(lo) & np.isfinite(hi)
+            if ok.any():
+                idx = np.flatnonzero(far)[ok]
+                reach = lining_reach(lo[ok], hi[ok], self.setup.centre_m)
+                again = self._run(_plan(self.sim, self.setup, reach), h[idx],
+                                  np.asarray(projection_time_s, np.float32)[idx])
+                again.pop("in_reach")
+                for k in again:
+                    out[k][idx] = again[k]
+        out = {k: np.asarray(out[k], np.float64) for k in LINING_COLUMNS}
+        out["increment_m"] = np.round(out["increment_m"], 6)        # the grid's value, not its float32
+        return out
+
+
+def no_columns(h, projection_time_s, y_lo=None, y_hi=None) -> dict:
+    """NaN lining columns (the `lining=False` baseline of sweeps.engine: nothing computed)."""
+    n = len(np.asarray(projection_time_s))
+    return {k: np.full(n, np.nan) for k in LINING_COLUMNS}
+
+
+def section_lining(sim, traj, h, projection_time_s: float, *, goal=None, increment: float | None = None) -> dict:
+    """The lining of ONE simulated section (simulate's metrics.json `lining`): h (nf,) m sorted face order
+    of `traj` on `sim`; the plan centred on traj.y0 with the copies reaching the layer's §6 ends; the
+    increment chosen for `goal` (results.analysis.Goal, default Goal()) from 0.10, 0.15, ... m up to the
+    section width (and what the mesh allows around y0), or the fixed `increment` (LiningError if <= 0 or
+    too wide). Returns {increment_m, mean_cm, std_cm, nstd, max_cm, coverage, advance_m_per_min,
+    meets_goal, mean_gap_cm, coverage_gap, fixed, increments: the candidates (m)}; numbers None when the
+    section deposits nothing."""
+    import jax.numpy as jnp
+
+    from shotsim.lining import (advance_m_per_min, choose_increment, default_increments, lining_metrics,
+                                lining_plan, lining_reach)
+    from shotsim.metrics import METRIC_NAMES, section_bounds
+
+    y_range = tuple(float(v) for v in sim.scene.y_range)
+    if increment is not None:
+        incs = np.array([check_increment(increment, y_range, traj.y0)])
+    hj = jnp.asarray(h, jnp.float32)
+    y_lo, y_hi = (float(v) for v in section_bounds(hj, sim.dev.face_y))
+    keys = ("increment_m",) + METRIC_NAMES + ("advance_m_per_min", "meets_goal", "mean_gap_cm", "coverage_gap")
+    if not (math.isfinite(y_lo) and math.isfinite(y_hi)):
+        return {**{k: None for k in keys}, "fixed": increment is not None, "increments": []}
+    if increment is None:
+        top = min(y_hi - y_lo, max_increment(y_range, traj.y0))
+        incs = default_increments(top) if top >= 0.1 else np.array([max(top, 0.01)])
+    plan = lining_plan(sim.dev, sim.layout, incs, centre_m=traj.y0, reach_m=lining_reach(y_lo, y_hi, traj.y0))
+    kw = {} if goal is None else dict(target_mean_cm=goal.target_mean_cm, tol_cm=goal.tol_cm,
+                                      min_coverage=goal.min_coverage)
+    best = choose_increment(lining_metrics(plan, hj), **kw)
+    out = {k: float(best[k]) for k in ("increment_m",) + METRIC_NAMES + ("mean_gap_cm", "coverage_gap")}
+    out["increment_m"] = round(out["increment_m"], 6)
+    out["advance_m_per_min"] = float(advance_m_per_min(out["increment_m"], projection_time_s))
+    out["meets_goal"] = bool(best["meets_goal"])
+    out = {k: (v if not isinstance(v, float) or math.isfinite(v) else None) for k, v in out.items()}
+    return {**{k: out[k] for k in keys}, "fixed": increment is not None, "increments": [float(x) for x in incs]}
