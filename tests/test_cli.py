@@ -22,7 +22,8 @@ from cli_util import assert_one_error_line, cache, call, coarse_mesh, work  # no
 STEP_COLUMNS = ["t_s", "tcp_x", "tcp_y", "tcp_z", "axis_x", "axis_y", "axis_z", "nozzle_x", "nozzle_y",
                 "nozzle_z", "volume_m3"]
 METRICS_KEYS = {"params", "steps", "projection_time_s", "section_width_m", "section_y_lo_m", "section_y_hi_m",
-                "section_bounds_m", "sections", "profile", "mesh", "shotsim_version"}
+                "section_bounds_m", "sections", "profile", "mesh", "shotsim_version", "lining"}
+LINING_KEYS = {"increment_m", "mean_cm", "std_cm", "nstd", "max_cm", "coverage", "advance_m_per_min"}
 PARTS = ("1/3", "2/3", "3/3")
 FIVE = {"mean_cm", "std_cm", "nstd", "max_cm", "coverage"}
 FAST = ["--path", "straight", "--speed", "0.5"]
@@ -87,6 +88,7 @@ def test_simulate_writes_every_file(first, coarse):
 
     m = json.loads((out_dir / "metrics.json").read_text())
     assert set(m) == METRICS_KEYS
+    assert LINING_KEYS <= set(m["lining"]) and m["lining"]["increment_m"] > 0
     assert m["params"] == Trajectory(path="straight", speed=0.5).to_dict()
     assert set(m["sections"]) == set(PARTS) and set(m["section_bounds_m"]) == set(PARTS)
     for p in PARTS:
