@@ -33,7 +33,7 @@ from shotsim.atomic import write_text
 PLAN_FORMAT = "shotsim-plan"
 PLAN_VERSION = 1
 APPROACH_SPEED_MPS = 0.5      # TCP speed written for joint moves (the controller limits them by joint speed)
-ZONE_M = 0.01                 # corner zone of linear moves (m)
+ZONE_M = 0.05                 # corner zone of linear moves (m): ABB z50; measured in BENCHMARKS.md (executed vs planned)
 MAX_VIA_STEP_RAD = math.radians(30.0)
 PLAN_FILES = ("plan.json", "joints.csv", "Shotcrete.mod", "report.txt", "path.png")
 

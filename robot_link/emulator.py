@@ -32,11 +32,12 @@ import numpy as np
 
 from robot_link import protocol as P
 from robot_link import simple_message as SM
-from robot_link.cartesian import linear_vias
 from robot_link.faults import GARBAGE, FaultPlan, InjectedDrop
 from robot_link.joint_plan import DEFAULT_MAX_JUMP_RAD, limit_violation, robot_limits
 from robot_link.link import DEFAULT_HOST, DEFAULT_PORT, Endpoint, LinkClosed, LinkTimeout
 from robot_link.motion import CORNER_S, LOOKAHEAD, TICK_S, Executor
+from robot_link.zones import LinearPath, feed
+from planner.robot import load_robot
 
 log = logging.getLogger(__name__)
 LOG_COLUMNS = ("t_s", "seq", "j1", "j2", "j3", "j4", "j5", "j6", "tcp_x", "tcp_y", "tcp_z", "axis_x", "axis_y",
@@ -87,7 +88,8 @@ class Emulator:
         self.faults = faults or FaultPlan()
         self.time_scale = float(time_scale)
         self.capacity, self.max_jump_rad = int(capacity), float(max_jump_rad)
-        self.cartesian, self.joint_fallbacks = cartesian, 0
+        self.cartesian = cartesian
+        self.path = LinearPath(load_robot(self.lim.name), self.tool) if cartesian else None
         self.idle_timeout_s, self.serve, self.on_job = float(idle_timeout_s), serve, on_job
         self.cond = threading.Condition()
         self.job, self.job_open, self.mode = 0, False, "native"
@@ -152,6 +154,11 @@ class Emulator:
     def done(self) -> bool:
         """The current job's points are all executed and its end is known."""
         return self.n_total is not None and self.ex.n_targets == self.n_total and self.ex.done
+
+    @property
+    def joint_fallbacks(self) -> int:
+        """Linear moves executed by joint interpolation (the IK could not follow the line)."""
+        return self.path.fallbacks if self.path is not None else 0
 
     @property
     def last_executed(self) -> int:
@@ -223,6 +230,8 @@ class Emulator:
         if job is not None and self.on_job is not None:
             self.on_job(job)
         self.ex.reset()
+        if self.path is not None:
+            self.path.reset()
         self.job += 1
         self.job_open, self._recorded, self.mode = True, False, mode
         self.plan_id, self.n_total, self.acked, self.stopped = plan_id, n_total, -1, False
@@ -245,14 +254,7 @@ class Emulator:
                 return False, 422, v[1]
             if check_capacity and self.ex.n_targets - len(self.ex.reached) + len(points) > self.capacity:
                 return False, 429, f"buffer full ({self.capacity} points)"
-            for seq, qq, linear, speed, zone, spray, section, duration in points:
-                if linear and self.cartesian and self.ex.n and self.ex.section[-1] == section:
-                    vias = linear_vias(self.lim.name, self.tool, self.ex.q[-1], qq)
-                    if vias is None:
-                        self.joint_fallbacks += 1
-                    for v in () if vias is None else vias:
-                        self.ex.add(v, speed=speed, zone=max(zone, 1e-3), spray=spray, section=section, seq=-1)
-                self.ex.add(qq, speed=speed, zone=zone, spray=spray, section=section, duration=duration, seq=seq)
+            feed(self.ex, self.path, points, final=self.n_total is not None and points[-1][0] >= self.n_total - 1)
             self.acked = points[-1][0]
             self.cond.notify_all()
         return True, 0, ""
@@ -261,10 +263,9 @@ class Emulator:
         """STOP: forget the vertices after the segment being executed; the robot brakes and halts at its
         end (the end of the look-ahead window is always a stop). The job ends."""
         with self.cond:
-            k = min(self.ex.k + 1, self.ex.n)
-            for name in ("q", "spray", "speed", "zone", "section", "tcp", "length", "cap", "u", "seq"):
-                del getattr(self.ex, name)[k:]
-            self.ex.target_vertex = [v for v in self.ex.target_vertex if v < k]
+            self.ex.stop()
+            if self.path is not None:
+                self.path.reset()
             if self.ex.n and self.ex.seq[-1] < 0:        # the segment ends at a via point: it is where we halt
                 self.ex.seq[-1] = self.ex.n_targets
                 self.ex.target_vertex.append(self.ex.n - 1)
@@ -330,19 +331,7 @@ class Emulator:
 
     # ------------------------------------------------------------------------------------- log
     def _arrays(self, rows) -> dict:
-        if not rows:
-            z = np.zeros((0, 3))
-            return {"t_s": np.zeros(0), "seq": np.zeros(0, np.int64), "q": np.zeros((0, 6)), "tcp": z, "axis": z,
-                    "spray": np.zeros(0, bool)}
-        t = np.array([r[0] for r in rows])
-        seq = np.array([r[1] for r in rows], dtype=np.int64)
-        q = np.array([r[2] for r in rows])
-        spray = np.array([r[3] for r in rows], dtype=bool)
-        sec = np.array([r[4] for r in rows], dtype=np.int64)
-        T = self.lim.fk(q) @ self.tool
-        if self.plan is not None:
-            T = np.stack([self.plan.base_for(s) for s in sec]) @ T
-        return {"t_s": t, "seq": seq, "q": q, "tcp": T[:, :3, 3], "axis": T[:, :3, 2], "spray": spray}
+        return rows_to_arrays(rows, self.lim, self.tool, self.plan)
 
     def log_arrays(self, job: Job | None = None) -> dict:
         """The executed trajectory of `job` (default: the current or last job): t_s (n,) robot time, seq (n,)
@@ -368,6 +357,25 @@ class Emulator:
                            [int(a["spray"][i])])
         os.replace(tmp, path)
         return int(a["t_s"].shape[0])
+
+
+def rows_to_arrays(rows, lim, tool, plan=None) -> dict:
+    """Executor log rows as the arrays of Emulator.log_arrays: lim a RobotLimits (fk), tool (4, 4)
+    flange_T_tcp, plan a joint_plan.Plan whose section bases place the TCP in the world frame (None: the
+    robot base frame)."""
+    if not rows:
+        z = np.zeros((0, 3))
+        return {"t_s": np.zeros(0), "seq": np.zeros(0, np.int64), "q": np.zeros((0, 6)), "tcp": z, "axis": z,
+                "spray": np.zeros(0, bool)}
+    t = np.array([r[0] for r in rows])
+    seq = np.array([r[1] for r in rows], dtype=np.int64)
+    q = np.array([r[2] for r in rows])
+    spray = np.array([r[3] for r in rows], dtype=bool)
+    sec = np.array([r[4] for r in rows], dtype=np.int64)
+    T = lim.fk(q) @ tool
+    if plan is not None:
+        T = np.stack([plan.base_for(s) for s in sec]) @ T
+    return {"t_s": t, "seq": seq, "q": q, "tcp": T[:, :3, 3], "axis": T[:, :3, 2], "spray": spray}
 
 
 def job_log_path(path: str, number: int, serve: int | None) -> str:

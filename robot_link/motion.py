@@ -1,19 +1,35 @@
 """Time-parametrised execution of joint targets with joint speed and acceleration limits (the emulator's
-motion planner), one control tick at a time, with a bounded look-ahead.
+motion planner), one control tick at a time, with a bounded look-ahead and corner zones.
 
 The path is the polyline through the joint targets. Along it the path speed v = d(sigma)/dt is the fraction
 of the limiting joint's top speed: segment k (point k-1 -> k, joint change d_k) has length
 l_k = max_j |d_kj| / v_max_j (s), so |qdot_j| <= v * v_max_j and with |vdot| <= A = min_j a_max_j / v_max_j
 every joint stays within |qddot_j| <= a_max_j on a segment; half of that budget (A = 0.5 min_j a_max_j / v_max_j)
-goes to speed changes, the other half to direction changes at vertices. Limits on v:
+goes to speed changes, the other half to direction changes at vertices.
+
+Corner zones (blending, as an ABB controller's zonedata). A vertex i with zone z > 0 is not passed through:
+the path leaves segment i a path length b_i before the vertex and joins segment i+1 b_i after it, along the
+quadratic (parabolic) blend with control points q_i - b_i u_i, q_i, q_i + b_i u_{i+1} (u_k = d_k / l_k),
+
+    q(tau) = q_i + b_i [-(1 - tau)^2 u_i + tau^2 u_{i+1}],   tau in [0, 1], tau' = v / (2 b_i),
+
+so the joint velocity turns linearly from v u_i to v u_{i+1} over the blend (|qdot_j| <= v v_max_j still) with
+qddot = v^2 (u_{i+1} - u_i) / (2 b_i). b_i is the zone z converted to path length on both segments
+(z l_k / TCP length of segment k, the smaller of the two) and at most half of either segment (an ABB
+controller also shrinks a zone to half the move), so consecutive blends never overlap. Limits on v:
   * segment cap: 1 and the commanded TCP speed, v <= l_k * speed_k / (TCP distance of segment k);
-  * corner cap at a vertex: the joint velocity direction changes there within one tick, so v is limited so
-    that the change stays within half of a_max * corner_s (corner_s = the tick by default; no geometric
-    blending): v <= min_j 0.5 a_max_j corner_s / |u_k+1,j - u_k,j|
-    with u_k = d_k / l_k; zero (a fine point) for zone 0, a section change and the last point of the window;
-  * braking: v_new <= -A dt + sqrt(A^2 dt^2 + v_i^2 + 2 A dist_i) for every vertex i in the window, the
-    discrete form of v^2 <= v_i^2 + 2 A dist_i (so the robot can always stop in time).
-Hence the TCP slows at corners and where the buffer runs dry (the report's §5.3).
+  * corner cap at a vertex, held over its whole blend: the direction change uses at most half of a_max,
+      tick model   v <= min_j 0.5 a_max_j corner_s / |u_i+1,j - u_i,j|   (the change within one tick,
+                   corner_s = the tick: the model without blending, and the bound when a blend is shorter
+                   than one tick's travel)
+      blend        v <= min_j sqrt(a_max_j b_i / |u_i+1,j - u_i,j|)      (0.5 a_max = v^2 |du| / (2 b_i))
+    the larger of the two; zero (a fine point) for zone 0, a section change and the last point;
+  * braking: v_new <= -A dt + sqrt(A^2 dt^2 + v_i^2 + 2 A dist_i) for every vertex i in the window, dist_i to
+    the start of its blend, the discrete form of v^2 <= v_i^2 + 2 A dist_i (so the robot can always stop in
+    time); the last point of the window is a stop at the start of its blend.
+Hence the TCP slows at corners and where the buffer runs dry (the report's §5.3). `blend=False` (or zones
+shorter than a tick's travel) is the tick model alone: every vertex is passed through, the direction change
+in one tick.
 """
 from __future__ import annotations
 
@@ -24,30 +40,34 @@ import numpy as np
 TICK_S = 0.01
 LOOKAHEAD = 20
 CORNER_S = TICK_S
+_FINE = (0.0, 0.0)
 
 
 class Executor:
     """Executes targets appended with `add`; `tick()` advances one control tick.
 
     v_max, a_max: (6,) rad/s, rad/s^2; fk_tcp: q (n, 6) -> (n, 3) TCP positions in the robot base frame (for
-    the TCP speed cap), or None. Vertices are targets (seq >= 0) or via points (seq -1, e.g. the Cartesian
-    subdivision of a linear move). Log rows (robot time t_s, last reached target seq, q (6,), segment
-    sprayed, section) accumulate in `rows`, one per tick plus one per reached target; `reached` lists the
-    target seqs in the order the robot reached them."""
+    the TCP speed cap and the zones in metres), or None (then a zone blends over half the shorter segment).
+    Vertices are targets (seq >= 0) or via points (seq -1, e.g. the Cartesian subdivision of a linear move).
+    Log rows (robot time t_s, last reached target seq, q (6,), segment sprayed, section) accumulate in
+    `rows`, one per tick plus one per reached target; `reached` lists the target seqs in the order the robot
+    reached them (a blended target is reached at the middle of its blend). blend: corner zones (module doc)."""
 
     def __init__(self, v_max, a_max, *, fk_tcp=None, tick_s: float = TICK_S, lookahead: int = LOOKAHEAD,
-                 corner_s: float = CORNER_S):
+                 corner_s: float = CORNER_S, blend: bool = True):
         self.v_max = np.asarray(v_max, dtype=np.float64)
         self.a_max = np.asarray(a_max, dtype=np.float64)
         self.A = 0.5 * float(np.min(self.a_max / self.v_max))     # half the budget for speed changes
         self.fk_tcp = fk_tcp
         self.dt, self.lookahead, self.corner_s = float(tick_s), int(lookahead), float(corner_s)
+        self.blend = bool(blend)
         self.reset()
 
     def reset(self):
-        self.q, self.spray, self.speed, self.zone, self.section, self.tcp = [], [], [], [], [], []
-        self.length, self.cap, self.u = [], [], []       # per segment k >= 1 (index k)
+        self.q, self.spray, self.speed, self.zone, self.section, self.tcp, self.blend_m = [], [], [], [], [], [], []
+        self.length, self.cap, self.u, self.dist, self.acc = [], [], [], [], []   # per segment k >= 1 (index k)
         self.seq, self.target_vertex = [], []
+        self._corners = {}          # vertex -> (speed cap, blend half-length), once fixed
         self.k = 0                  # next vertex to reach
         self.sigma = 0.0            # position in segment k, s
         self.v = 0.0
@@ -57,27 +77,41 @@ class Executor:
 
     # ---------------------------------------------------------------------------------- targets
     def add(self, q, *, speed: float | None, zone: float, spray: bool, section: int,
-            duration: float | None = None, seq: int | None = None) -> None:
+            duration: float | None = None, seq: int | None = None, blend_m: float | None = None) -> None:
         """Append target q (6,) rad. speed: TCP speed of the move to it, m/s; or duration: its least time, s
-        (Simple Message); zone: blend zone, m (0 = fine point); seq: the target's number, or -1 for a via
-        point (default: the next target number)."""
+        (Simple Message); zone: m, 0 = a fine point (the robot stops there), else passed; blend_m: the zone
+        the corner is blended over, m (default: zone; 0: passed without a blend, the tick model); seq: the
+        target's number, or -1 for a via point (default: the next target number)."""
         q = np.asarray(q, dtype=np.float64)
         tcp = self.fk_tcp(q[None])[0] if self.fk_tcp is not None else None
+        blend_m = float(zone if blend_m is None else blend_m)
         if self.q:
             d = q - self.q[-1]
             L = float(np.max(np.abs(d) / self.v_max))
-            dist = float(np.linalg.norm(tcp - self.tcp[-1])) if tcp is not None else 0.0
-            if duration is not None:
+            dist = float(np.linalg.norm(tcp - self.tcp[-1])) if tcp is not None else math.nan
+            acc = self.A
+            blended = blend_m > 0 or self.blend_m[-1] > 0          # the segment touches a blended vertex
+            if self.blend and blended and speed is not None and duration is None and dist > 1e-6:
+                L = dist / float(speed)               # along the TCP: v = 1 is the commanded speed
+                with np.errstate(divide="ignore"):
+                    r = np.abs(d) / L
+                    cap = float(min(1.0, np.min(np.where(r > 0, self.v_max / r, np.inf))))
+                    acc = float(min(np.min(np.where(r > 0, 0.5 * self.a_max / r, np.inf)), 1e6))
+            elif duration is not None:
                 cap = 1.0 if duration <= L else L / duration
             else:
-                cap = 1.0 if dist < 1e-9 or speed is None else min(1.0, L * speed / dist)
+                cap = 1.0 if not dist >= 1e-9 or speed is None else min(1.0, L * speed / dist)
             self.length.append(L)
             self.cap.append(cap)
+            self.acc.append(acc)
             self.u.append(d / L if L > 0 else np.zeros(6))
+            self.dist.append(dist)
         else:
             self.length.append(0.0)
             self.cap.append(1.0)
+            self.acc.append(self.A)
             self.u.append(np.zeros(6))
+            self.dist.append(0.0)
         seq = len(self.target_vertex) if seq is None else int(seq)
         if seq >= 0:
             self.target_vertex.append(len(self.q))
@@ -87,7 +121,20 @@ class Executor:
         self.spray.append(bool(spray))
         self.speed.append(float(speed) if speed is not None else math.nan)
         self.zone.append(float(zone))
+        self.blend_m.append(blend_m)
         self.section.append(int(section))
+
+    def stop(self) -> None:
+        """Forget the vertices after the segment being executed (and after the blend being executed, so the
+        robot halts on its path); the last vertex kept is a fine point."""
+        keep = min(self.k + 1, self.n)
+        if 0 < self.k < self.n - 1 and self.sigma > self.length[self.k] - self._corner(self.k)[1]:
+            keep += 1
+        for name in ("q", "spray", "speed", "zone", "blend_m", "section", "tcp", "length", "cap", "u", "dist", "acc",
+                     "seq"):
+            del getattr(self, name)[keep:]
+        self.target_vertex = [v for v in self.target_vertex if v < keep]
+        self._corners = {i: c for i, c in self._corners.items() if i < keep - 1}
 
     @property
     def n(self) -> int:
@@ -101,14 +148,44 @@ class Executor:
     def done(self) -> bool:
         return self.n > 0 and self.k >= self.n
 
-    def _corner(self, i: int) -> float:
-        """Speed cap at vertex i (between segments i and i+1)."""
-        if i + 1 >= self.n or self.zone[i] <= 0 or self.section[i] != self.section[i + 1]:
-            return 0.0
-        du = np.abs(self.u[i + 1] - self.u[i])
-        with np.errstate(divide="ignore"):
-            c = np.min(np.where(du > 1e-12, 0.5 * self.a_max * self.corner_s / du, np.inf))
-        return float(min(c, self.cap[i], self.cap[i + 1], 1.0))
+    def _corner(self, i: int) -> tuple:
+        """(speed cap, blend half-length b in path length s) at vertex i, between segments i and i+1."""
+        c = self._corners.get(i)
+        if c is not None:
+            return c
+        if i + 1 >= self.n:
+            return _FINE                          # not fixed yet: a successor may still come
+        if i == 0 or self.zone[i] <= 0 or self.section[i] != self.section[i + 1]:
+            c = _FINE
+        else:
+            du = np.abs(self.u[i + 1] - self.u[i])
+            turn = du > 1e-12
+            b = 0.0
+            if self.blend and self.blend_m[i] > 0:
+                l0, l1 = self.length[i], self.length[i + 1]
+                b = 0.5 * min(l0, l1)
+                for L, dist in ((l0, self.dist[i]), (l1, self.dist[i + 1])):
+                    if dist > 1e-9:
+                        b = min(b, self.blend_m[i] * L / dist)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                tick = np.min(np.where(turn, 0.5 * self.a_max * self.corner_s / du, np.inf))
+                arc = np.min(np.where(turn, np.sqrt(self.a_max * b / du), np.inf)) if b > 0 else 0.0
+            c = (float(min(max(tick, arc), self.cap[i], self.cap[i + 1])), float(b))
+        self._corners[i] = c
+        return c
+
+    def _pos(self, k: int, sigma: float) -> np.ndarray:
+        """Joint position at path length sigma into segment k (1 <= k < n), blends included."""
+        L = self.length[k]
+        b0 = self._corner(k - 1)[1] if k >= 2 else 0.0
+        b1 = self._corner(k)[1]
+        if b0 > 0 and sigma < b0:
+            tau = (b0 + sigma) / (2.0 * b0)
+            return self.q[k - 1] + b0 * (tau * tau * self.u[k] - (1 - tau) ** 2 * self.u[k - 1])
+        if b1 > 0 and sigma > L - b1:
+            tau = (sigma - L + b1) / (2.0 * b1)
+            return self.q[k] + b1 * (tau * tau * self.u[k + 1] - (1 - tau) ** 2 * self.u[k])
+        return self.q[k - 1] + (sigma / L if L > 0 else 0.0) * (self.q[k] - self.q[k - 1])
 
     # ---------------------------------------------------------------------------------- motion
     def ready(self, end_known: bool) -> bool:
@@ -130,7 +207,33 @@ class Executor:
         self.k += 1
         self.sigma = 0.0
         if target:
-            self._row(t, self.q[self.k - 1])
+            self._row(t, self._pos(self.k, 0.0) if self.k < self.n else self.q[self.k - 1])
+
+    def _bound(self, end: int) -> float:
+        """The path speed allowed for the next tick (module doc)."""
+        dt, k = self.dt, self.k
+        A = min(self.acc[max(k - 1, 1):min(k + 2, self.n)])     # the segments this tick may touch
+        bound = min(self.v + A * dt, self.cap[k])
+        if k >= 2:
+            c, b = self._corner(k - 1)
+            if b > 0 and self.sigma < b:          # still in the previous vertex's blend
+                bound = min(bound, c)
+        if k == self.n - 1 and self.sigma >= 0.5 * self.length[k]:
+            self._corners.setdefault(k, _FINE)    # too late to blend into a successor that may come
+        dist = self.length[k] - self.sigma
+        for i in range(k, end + 1):
+            vi, bi = self._corner(i)
+            if i == end:
+                vi = 0.0
+            if i + 1 < self.n:                    # braking for vertex i uses the segments up to its blend's end
+                A = min(A, self.acc[i + 1])
+            brake = -A * dt + math.sqrt(A * A * dt * dt + vi * vi + 2.0 * A * max(dist - bi, 0.0))
+            bound = min(bound, max(brake, vi) if bi > 0 else brake)   # into a blend at vi within this tick
+            if dist - bi <= 0.0:
+                bound = min(bound, vi)            # inside the blend
+            if i < end:
+                dist += self.length[i + 1]
+        return max(bound, 0.0)
 
     def tick(self) -> bool:
         """Advance one control tick; False if nothing to do (all reached or no points)."""
@@ -140,35 +243,25 @@ class Executor:
             self._reach(self.t)
             return True
         end = min(self.n - 1, self.k + self.lookahead - 1)
-        A, dt = self.A, self.dt
-        bound = min(self.v + A * dt, self.cap[self.k])
-        dist = self.length[self.k] - self.sigma
-        for i in range(self.k, end + 1):
-            vi = 0.0 if i == end else self._corner(i)
-            bound = min(bound, -A * dt + math.sqrt(A * A * dt * dt + vi * vi + 2.0 * A * max(dist, 0.0)))
-            if i < end:
-                dist += self.length[i + 1]
-        v_new = max(bound, 0.0)
-        travel = v_new * dt
+        v_new = self._bound(end)
+        travel = v_new * self.dt
         t0 = self.t
         used = 0.0
         while self.k <= end:
             rem = self.length[self.k] - self.sigma
             if travel >= rem - 1e-12:
-                travel -= max(rem, 0.0)
+                travel = max(travel - max(rem, 0.0), 0.0)
                 used += max(rem, 0.0)
-                self._reach(min(t0 + (used / v_new if v_new > 0 else 0.0), t0 + dt))
+                self._reach(min(t0 + (used / v_new if v_new > 0 else 0.0), t0 + self.dt))
                 if self.done:
                     break
             else:
                 self.sigma += travel
                 break
         self.v = v_new
-        self.t = t0 + dt
+        self.t = t0 + self.dt
         if not self.done and self.k <= end:
-            L = self.length[self.k]
-            q = self.q[self.k - 1] + (self.sigma / L if L > 0 else 0.0) * (self.q[self.k] - self.q[self.k - 1])
-            self._row(self.t, q)
+            self._row(self.t, self._pos(self.k, self.sigma))
         elif self.k > end and not self.done:
             self.v = 0.0                          # stopped at the end of the window
         return True

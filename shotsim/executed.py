@@ -96,6 +96,13 @@ def _deposit_metrics(dev, tcp, axis, vol, *, lay):
 def deposit_steps(sim, steps: ExecutedSteps):
     """Deposit steps on a shotsim.Simulator's scene. Returns (heightmap (nf,) m mesh order, metrics dict of
     floats: SPEC §11 names plus projection_time_s, steps, mean/min/max TCP speed while spraying)."""
+    h, out = deposit_steps_sorted(sim, steps)
+    return np.asarray(sim.to_mesh_order(h), np.float64), out
+
+
+def deposit_steps_sorted(sim, steps: ExecutedSteps):
+    """As `deposit_steps`, the heightmap (nf,) float32 m in the scene's SORTED face order (the order the
+    kernel, the Simulator's heightmaps and shotsim.lining use)."""
     m = steps.tcp.shape[0]
     size = padded(m)
     pad = size - m
@@ -108,7 +115,7 @@ def deposit_steps(sim, steps: ExecutedSteps):
     sp = steps.speed[live] if live.any() else steps.speed
     out.update(projection_time_s=float(steps.t_s[-1] - steps.t_on), steps=int(m), volume_m3=float(steps.volume.sum()),
                speed_mean_mps=float(sp.mean()), speed_min_mps=float(sp.min()), speed_max_mps=float(sp.max()))
-    return np.asarray(sim.to_mesh_order(h), np.float64), out
+    return np.asarray(h), out
 
 
 def dwell_explanation(scene, t_a, tcp_a, spray_a, h_a, t_b, tcp_b, spray_b, h_b, *, n_bins: int = 12):

@@ -247,8 +247,9 @@ def test_motion_within_joint_limits_and_slower_at_corners(plan):
 
 
 def test_linear_moves_follow_the_straight_tcp_line(plan):
-    """Linear moves: the logged TCP stays on the straight line between targets (Cartesian vias + IK);
-    joint moves (cartesian=False) bow away from it."""
+    """Linear moves: the logged TCP stays on the straight line between targets (Cartesian vias + IK) outside
+    the corner zones (within a target's zone it is on the corner path); joint moves (cartesian=False) bow
+    away from it."""
     dev = {}
     for cart in (True, False):
         summary, em = run_link(plan, "native", "client", cartesian=cart)
@@ -259,11 +260,13 @@ def test_linear_moves_follow_the_straight_tcp_line(plan):
         worst = 0.0
         for i in np.flatnonzero(plan.linear[1:] & (plan.section[1:] == plan.section[:-1])):
             rows = a["tcp"][seq == i]                      # rows between target i and i + 1
+            zone = max(plan.zone[i], plan.zone[i + 1]) + 1e-3
+            rows = rows[(np.linalg.norm(rows - P0[i], axis=1) > zone) & (np.linalg.norm(rows - P1[i], axis=1) > zone)]
             d = P1[i] - P0[i]
             u = d / np.linalg.norm(d)
             r = rows - P0[i]
             off = np.linalg.norm(r - (r @ u)[:, None] * u, axis=1)
-            worst = max(worst, float(off.max()))
+            worst = max([worst] + off.tolist())
         dev[cart] = worst
         assert em.ex.reached == list(range(plan.n))
         if cart:

@@ -58,7 +58,13 @@ def assert_executed_once_in_order(em, plan, atol):
     assert np.all(np.diff(seq) >= 0) and seq[0] == 0 and seq[-1] == n - 1
     first = np.r_[0, np.flatnonzero(np.diff(seq)) + 1]          # the row where each target is reached
     assert list(seq[first]) == list(range(n))
-    np.testing.assert_allclose(a["q"][first], plan.joints, atol=atol)
+    # fine points (zone 0, the last point, a section change) are passed through; a target with a zone is
+    # reached at the middle of its corner path, within its zone of the target (robot_link.motion, .zones)
+    fine = (plan.zone <= 0) | np.r_[plan.section[1:] != plan.section[:-1], True]
+    np.testing.assert_allclose(a["q"][first][fine], plan.joints[fine], atol=atol)
+    tcp = lambda q: (em.lim.fk(q) @ plan.tool)[..., :3, 3]
+    off = np.linalg.norm(tcp(a["q"][first]) - tcp(plan.joints), axis=1)
+    assert (off <= plan.zone + 1e-4).all()
     assert np.all(np.diff(a["t_s"]) >= 0) and np.diff(a["t_s"]).max() <= em.ex.dt + 1e-9
     return a
 

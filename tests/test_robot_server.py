@@ -17,7 +17,7 @@ from rep_client import (END_TRAJECTORY, FAILURE, JOINT_TRAJ_PT, PING, SERVICE_RE
                         START_TRAJECTORY_DOWNLOAD, START_TRAJECTORY_STREAMING, STATUS, STOP_TRAJECTORY, SUCCESS,
                         TOPIC, JOINT_POSITION, NativeClient, SimpleMessageClient, StateSubscriber, frame, traj_pt_body)
 from robot_link.emulator import Emulator, job_log_path, read_log
-from robot_link.joint_plan import load_plan
+from robot_link.joint_plan import load_plan, robot_limits
 from test_link import PLAN_PATH
 
 N = 12
@@ -39,14 +39,18 @@ def _server(tmp_path, protocol, **kw):
 
 
 def assert_job_log(path, job, joints, atol=1e-6):
-    """The CSV of job `job`: every target reached exactly once and in order, at the joints that were sent."""
+    """The CSV of job `job`: every target reached exactly once and in order, the last at the joints that were
+    sent, every other within its zone (10 mm by default: the middle of its corner path, robot_link.motion)."""
     a = read_log(job_log_path(path, job, None))
     seq = a["seq"]
     assert np.all(np.diff(seq) >= 0) and seq[0] == 0
     assert sorted(set(seq.tolist())) == list(range(len(joints)))           # no point skipped, none added twice
     first = np.r_[0, np.flatnonzero(np.diff(seq)) + 1]
     assert list(seq[first]) == list(range(len(joints)))
-    np.testing.assert_allclose(a["q"][first], joints, atol=atol)
+    np.testing.assert_allclose(a["q"][first][-1], joints[-1], atol=atol)
+    fk = robot_limits().fk
+    off = np.linalg.norm(fk(a["q"][first])[:, :3, 3] - fk(np.asarray(joints))[:, :3, 3], axis=1)
+    assert (off <= 0.01 + 1e-4).all()
 
 
 def _executed(sub, job, seq):
