@@ -53,9 +53,10 @@ def main() -> int:
 
     spec = ObjectiveSpec(target_mean_m=0.05, mean_slack_m=0.0025, min_coverage=0.9)
     box = grad.make_box("straight-circles", grad.parse_box(a.box or ["radius=0.05:0.8", "z_start=0.1:0.8"]))
-    starts, fixed = grad.starts_from_grid(a.grid, "straight-circles", a.starts, spec, 0.005, box)
+    starts, fixed = grad.starts_from_grid(a.grid, "straight-circles", a.starts, spec, 0.005, box, objective="section")
     cfg = grad.GradConfig(path="straight-circles", box=box, spec=spec, steps=a.steps, optimizer=a.optimizer,
-                          learning_rate=a.lr, n_phases=a.phase_samples, tol_m=0.005, fixed=tuple(sorted(fixed.items())))
+                          learning_rate=a.lr, n_phases=a.phase_samples, tol_m=0.005, fixed=tuple(sorted(fixed.items())),
+                          objective="section")       # issue 4's claim is about one section
     grid_rows = reader.read(a.grid).to_pylist()
     grid_best = grad.best_row(a.grid, cfg)
     sim = Simulator(default_scene())

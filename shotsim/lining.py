@@ -258,14 +258,20 @@ def _over_sets(f, h, *per_set):
     return jax.tree_util.tree_map(lambda x: x.reshape(lead + x.shape[1:]), out)
 
 
+def _float(x):
+    """x as a jnp float array: float32, or float64 where x already is (float64 checks of the gradients)."""
+    x = jnp.asarray(x)
+    return x if x.dtype == jnp.float64 else x.astype(jnp.float32)
+
+
 def _flat(h):
     """(..., nf) -> ((B, nf), lead shape)."""
-    h = jnp.asarray(h, jnp.float32)
+    h = _float(h)
     return h.reshape((-1, h.shape[-1])), h.shape[:-1]
 
 
 def _increments_of(plan, increments):
-    return plan.increments if increments is None else jnp.asarray(increments, jnp.float32).reshape(-1)
+    return plan.increments if increments is None else _float(increments).reshape(-1)
 
 
 @jax.jit

@@ -8,6 +8,8 @@ sigmoid((y - y_lo)/eps) sigmoid((y_hi - y)/eps), so the window moves smoothly wi
 instead of jumping with the faces that happen to receive concrete (the exact metrics of `shotsim.metrics`
 take the bounds from h > 0, which is piecewise constant in the parameters). `coverage_w` is the weighted
 share of faces with the smooth indicator 1 - exp(-h / coverage_eps_m) of "received concrete".
+`lining_objective` takes the same J over one period of the steady-state lining of a run of the set's
+sections at a traced increment (shotsim.lining), differentiable in the trajectory and the increment.
 
 Everything is differentiable in the continuous trajectory parameters (speed, radius, frequency, h_dist,
 v_dist, y0, z_start, and the pump's phase); the discrete ones (path type, points per circle) and the padded
@@ -141,6 +143,37 @@ def objective(dev, traj, spec: SimSpec, ospec: ObjectiveSpec, *, chunk: int | No
                                       smooth_end=True)
     y_lo, y_hi = section_window(traj, path=spec.path, footprint_m=ospec.footprint_m)
     st = soft_stats(h, dev.face_y, dev.face_z, spec.lay.ground_z, y_lo, y_hi, ospec)
+    J = objective_value(st, ospec)
+    aux = {k: jnp.mean(v) for k, v in st.items()}
+    aux.update(objective=jnp.mean(J), nstd_max=jnp.max(st["nstd"]), steps=n_real)
+    return jnp.mean(J), aux
+
+
+def lining_soft_stats(H, w, spec: ObjectiveSpec):
+    """soft_stats of lining values H (..., F) m on window faces with weights w (..., F) (shotsim.lining
+    .lining_values): dict of mean_m, std_m, nstd, coverage (smooth indicator 1 - exp(-H / coverage_eps_m)),
+    each (...,)."""
+    n = jnp.maximum(jnp.sum(w, axis=-1), 1e-12)
+    mean = jnp.sum(w * H, axis=-1) / n
+    std = safe_sqrt(jnp.sum(w * (H - mean[..., None]) ** 2, axis=-1) / n)
+    got = 1.0 - jnp.exp(-jnp.maximum(H, 0.0) / spec.coverage_eps_m)
+    return {"mean_m": mean, "std_m": std, "nstd": std / jnp.maximum(mean, 1e-9),
+            "coverage": jnp.sum(w * got, axis=-1) / n}
+
+
+def lining_objective(dev, traj, increment, spec: SimSpec, ospec: ObjectiveSpec, plan, *, chunk: int | None = None):
+    """The objective of the LINING (docs/lining.md): J of `objective_value` on the steady-state lining of a
+    run of the set's sections every `increment` m (traced, within the box of `plan`, a
+    shotsim.lining.lining_plan(box=...): NaN outside it), from the smooth layer of `simulate_phases`.
+    Differentiable in traj and in the increment together (the lining is linear in the layer and piecewise
+    linear in the increment). Returns (J () mean over pump phases, aux dict as `objective`'s)."""
+    from shotsim.lining import lining_values
+
+    h, n_real, _, _ = simulate_phases(dev, traj, spec, chunk=chunk, smooth_cm=ospec.thickness_smooth_cm,
+                                      smooth_end=True)
+    H, w = lining_values(plan, h, jnp.reshape(increment, (1,)))           # (K, 1, F)
+    inside = (increment >= plan.box_lo[0]) & (increment <= plan.box_hi[0])
+    st = {k: jnp.where(inside, v[:, 0], jnp.nan) for k, v in lining_soft_stats(H, w, ospec).items()}
     J = objective_value(st, ospec)
     aux = {k: jnp.mean(v) for k, v in st.items()}
     aux.update(objective=jnp.mean(J), nstd_max=jnp.max(st["nstd"]), steps=n_real)

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import math
 import os
 import sys
@@ -187,8 +188,12 @@ def add_grad_arguments(p) -> None:
     p.add_argument("--lr", type=float, default=0.2, metavar="RATE", help="adam learning rate in the box's logit space (default: 0.2)")
     p.add_argument("--from", dest="from_dir", metavar="GRID_DIR",
                    help="start from the best N rows of this grid dataset (default: random starts in the box)")
+    p.add_argument("--objective", choices=("lining", "section"), default="lining",
+                   help="lining (default): the steady-state lining of a run of sections, the trajectory and the "
+                        "increment optimised together; section: one section's layer")
     p.add_argument("--box", action="append", metavar="NAME=LO:HI",
-                   help="bounds of a free parameter (repeat; default: the Table 1/2 ranges of the path type)")
+                   help="bounds of a free parameter (repeat; default: the Table 1/2 ranges of the path type, "
+                        "z_start 0.1:0.8 and, for the lining, increment 0.1 m up to the widest section)")
     p.add_argument("--fixed", action="append", metavar="NAME=VALUE",
                    help="a trajectory parameter held fixed (repeat; e.g. dt=0.2); with --from, the best row's")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the random starts (default: 0)")
@@ -215,32 +220,41 @@ def run_grad_cmd(args) -> int:
     check_out_dir(args.out)
     from sweeps import grad
 
-    box = grad.make_box(args.path, grad.parse_box(args.box))     # GradError: an empty box, a bad name
+    overrides = grad.parse_box(args.box)
+    if args.objective != "lining" and grad.INCREMENT in overrides:
+        raise grad.GradError("--box increment=LO:HI: only with --objective lining")
+    box = grad.make_box(args.path, overrides)                    # GradError: an empty box, a bad name
     if args.from_dir is not None and not os.path.isdir(args.from_dir):
         raise grad.GradError(f"--from {args.from_dir}: no such directory")
     say = (lambda s: None) if args.quiet else (lambda s: print(s, flush=True))
     from planner.scene_cache import load_scene_for
-    from shotsim import Simulator
+    from shotsim import Simulator, Trajectory
     from shotsim.objective import ObjectiveSpec
 
     spec = ObjectiveSpec(target_mean_m=goal.target_mean_cm / 100, mean_slack_m=goal.tol_cm / 200,
                          min_coverage=goal.min_coverage).check()
     fixed = grad.parse_fixed(args.fixed)
+    from_grid = functools.partial(grad.starts_from_grid, args.from_dir, args.path, args.starts, spec,
+                                  goal.tol_cm / 100, objective=args.objective)
     if args.from_dir is not None:
-        starts, from_fixed = grad.starts_from_grid(args.from_dir, args.path, args.starts, spec, goal.tol_cm / 100, box)
-        fixed = {**from_fixed, **fixed}
+        fixed = {**from_grid(box)[1], **fixed}
+    base = Trajectory(path=args.path, **fixed).validate()         # ParamError: a bad fixed value
+    scene, mesh_info = load_scene_for(args.mesh, args.units, say=say)
+    if args.objective == "lining":                                # the increment joins the box (last)
+        from sweeps.lining import increment_box
+
+        inc = overrides.get(grad.INCREMENT) or increment_box(scene, base, {n: (a, b) for n, a, b in box})
+        box = grad.make_box(args.path, overrides, increment=inc)
+    if args.from_dir is not None:
+        starts = from_grid(box)[0]
         say(f"grad     {len(starts)} start(s) from the best rows of {args.from_dir}")
     else:
         starts = grad.random_starts(box, args.starts, args.seed)
         say(f"grad     {len(starts)} random start(s) in the box (seed {args.seed})")
-    from shotsim import Trajectory
-
-    Trajectory(path=args.path, **fixed).validate()                # ParamError: a bad fixed value
     cfg = grad.GradConfig(path=args.path, box=box, spec=spec, steps=args.steps, optimizer=args.optimizer,
                           learning_rate=args.lr, n_phases=args.phase_samples, tol_m=goal.tol_cm / 100,
-                          fixed=tuple(sorted(fixed.items())))
+                          fixed=tuple(sorted(fixed.items())), objective=args.objective)
     say("grad     box " + ", ".join(f"{n} [{lo:g}, {hi:g}]" for n, lo, hi in box))
-    scene, mesh_info = load_scene_for(args.mesh, args.units, say=say)
     sim = Simulator(scene)
     runner = _ray_runner(sim, args.address) if args.backend == "ray" else None
     record = {"mesh": mesh_info, "backend": args.backend, "from": args.from_dir}
@@ -250,8 +264,13 @@ def run_grad_cmd(args) -> int:
         s = grad.run_grad(sim, cfg, starts, args.out, sweep_record=record, runner=runner, on_iter=on_iter, say=say)
     if s.best is not None:
         b = s.best
-        desc = ", ".join(f"{n} {b[n]:.4g}" for n in cfg.names)
-        best = f"best nstd {b['nstd']:.4f} (mean {b['mean_cm']:.2f} cm, coverage {b['coverage']:.3f}; {desc})"
+        desc = ", ".join(f"{n} {b[n]:.4g}" for n in cfg.traj_names)
+        if cfg.objective == "lining":
+            best = (f"best lining nstd {b['lining_nstd']:.4f} (mean {b['lining_mean_cm']:.2f} cm, coverage "
+                    f"{b['lining_coverage']:.3f}, increment {b['increment_m']:.3f} m, {b['advance_m_per_min']:.3f} "
+                    f"m/min; {desc})")
+        else:
+            best = f"best nstd {b['nstd']:.4f} (mean {b['mean_cm']:.2f} cm, coverage {b['coverage']:.3f}; {desc})"
     else:
         best = "no end point meets the constraints"
     print(f"grad done: {s.optimised} optimised, {s.evaluated} evaluated, {s.starts} starts, {s.simulations} "

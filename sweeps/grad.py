@@ -1,5 +1,6 @@
-"""Gradient sweeps (SPEC §7, issue 4): N starts optimised at once (vmapped) on the differentiable objective
-of `shotsim.objective`, with box constraints by reparametrisation p = lo + (hi - lo) sigmoid(u), an optax
+"""Gradient sweeps (SPEC §7, issues 4 and 12): N starts optimised at once (vmapped) on the differentiable
+objective of `shotsim.objective` (by default the LINING's, `lining_objective`: the trajectory and the section
+increment together; `objective="section"`: one section's), with box constraints by reparametrisation p = lo + (hi - lo) sigmoid(u), an optax
 optimiser (adam, or lbfgs with its zoom line search), then an exact evaluation of every end point by the
 grid engine (`sweeps.engine.run_sets`: the same Parquet rows, run_ids and provenance as a grid sweep).
 
@@ -34,17 +35,22 @@ from results import dataset as reader
 from shotsim import Trajectory
 from shotsim.objective import ObjectiveSpec
 from shotsim.params import ParamError
-from sweeps import dataset
+from sweeps import dataset, engine
+from sweeps import lining as lining_mod
 
-# default boxes: the report's Table 1 / Table 2 ranges
+# default boxes: the report's Table 1 / Table 2 ranges, and the start height z_start (bench/grad.py: most of
+# the gain over the grid); the lining objective adds the increment (INCREMENT, up to the widest section)
+Z_START = (0.1, 0.8)
 DEFAULT_BOX = {
-    "straight": {"speed": (0.05, 0.5)},
-    "straight-circles": {"speed": (0.05, 0.5), "radius": (0.05, 0.5), "frequency": (1.0, 10.0)},
-    "zigzag": {"speed": (0.1, 0.4), "h_dist": (0.1, 0.4), "v_dist": (0.1, 0.4)},
+    "straight": {"speed": (0.05, 0.5), "z_start": Z_START},
+    "straight-circles": {"speed": (0.05, 0.5), "radius": (0.05, 0.5), "frequency": (1.0, 10.0), "z_start": Z_START},
+    "zigzag": {"speed": (0.1, 0.4), "h_dist": (0.1, 0.4), "v_dist": (0.1, 0.4), "z_start": Z_START},
     "zigzag-circles": {"speed": (0.1, 0.4), "radius": (0.05, 0.2), "frequency": (2.0, 8.0), "h_dist": (0.1, 0.4),
-                       "v_dist": (0.1, 0.4)},
+                       "v_dist": (0.1, 0.4), "z_start": Z_START},
 }
-FREE = ("speed", "radius", "frequency", "h_dist", "v_dist", "y0", "z_start")
+INCREMENT = "increment"        # the lining's section increment (m): a free parameter, not a Trajectory field
+FREE = ("speed", "radius", "frequency", "h_dist", "v_dist", "y0", "z_start", INCREMENT)
+OBJECTIVES = ("lining", "section")
 OPTIMIZERS = ("adam", "lbfgs")
 EDGE = 0.02            # starts are pulled this far (share of the box) inside its faces: sigmoid'(u) > 0
 GRAD_DIR = "grad"
@@ -65,30 +71,49 @@ class GradConfig:
     n_phases: int = 1
     fixed: tuple = ()               # ((name, value), ...) of the base trajectory
     tol_m: float = 0.005            # the constraint |mean - target| <= tol (best_row)
+    objective: str = "lining"       # "lining" (box holds INCREMENT) or "section"
 
     @property
     def names(self):
         return tuple(b[0] for b in self.box)
 
+    @property
+    def traj_names(self):
+        """The free Trajectory parameters (the box's names but the increment)."""
+        return tuple(n for n in self.names if n != INCREMENT)
+
     def goal(self, tol_m: float | None = None) -> analysis.Goal:
         """The constraints as a results.analysis.Goal: mean within tol (default tol_m) of the objective's
-        target, coverage >= its minimum, least nstd."""
-        return goal_of(self.spec, self.tol_m if tol_m is None else tol_m)
+        target, coverage >= its minimum, least nstd; of the lining or of the whole section."""
+        return goal_of(self.spec, self.tol_m if tol_m is None else tol_m, self.objective)
 
     def base(self) -> Trajectory:
         return Trajectory(path=self.path, **dict(self.fixed))
 
+    def check(self) -> "GradConfig":
+        """GradError for an unknown objective, or the lining objective without an increment in the box."""
+        if self.objective not in OBJECTIVES:
+            raise GradError(f"objective must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
+        if (self.objective == "lining") != (INCREMENT in self.names):
+            raise GradError("the lining objective needs the increment in the box, the section objective none")
+        return self
 
-def goal_of(spec: ObjectiveSpec, tol_m: float) -> analysis.Goal:
-    """The Goal of an objective's constraints (target mean +- tol_m, its min coverage; least nstd)."""
-    return analysis.Goal(target_mean_cm=spec.target_mean_m * 100, tol_cm=tol_m * 100, min_coverage=spec.min_coverage)
+
+def goal_of(spec: ObjectiveSpec, tol_m: float, objective: str = "lining") -> analysis.Goal:
+    """The Goal of an objective's constraints (target mean +- tol_m, its min coverage; least nstd), read for
+    the lining or (objective "section") the whole section."""
+    return analysis.Goal(target_mean_cm=spec.target_mean_m * 100, tol_cm=tol_m * 100, min_coverage=spec.min_coverage,
+                         part=analysis.LINING if objective == "lining" else "3/3")
 
 
-def make_box(path: str, overrides: dict | None = None) -> tuple:
-    """The box of a path type: DEFAULT_BOX with overrides {name: (lo, hi)}; raises GradError."""
+def make_box(path: str, overrides: dict | None = None, *, increment: tuple | None = None) -> tuple:
+    """The box of a path type: DEFAULT_BOX, plus the lining's increment (lo, hi) m when given (last), with
+    overrides {name: (lo, hi)}; raises GradError."""
     if path not in DEFAULT_BOX:
         raise GradError(f"path must be one of {', '.join(DEFAULT_BOX)}, got {path!r}")
     box = dict(DEFAULT_BOX[path])
+    if increment is not None:
+        box[INCREMENT] = tuple(float(x) for x in increment)
     for name, (lo, hi) in (overrides or {}).items():
         if name not in FREE:
             raise GradError(f"--box {name}: not a continuous trajectory parameter (one of {', '.join(FREE)})")
@@ -120,30 +145,36 @@ def random_starts(box, n: int, seed: int = 0) -> np.ndarray:
     return lo + (hi - lo) * rng.uniform(EDGE, 1 - EDGE, size=(n, len(box)))
 
 
-def starts_from_grid(grid_dir: str, path: str, n: int, spec: ObjectiveSpec, tol_m: float, box):
+def starts_from_grid(grid_dir: str, path: str, n: int, spec: ObjectiveSpec, tol_m: float, box,
+                     objective: str = "lining"):
     """The best n rows of a grid dataset of the same path type: rows meeting the constraints (goal_of:
-    mean within tol of the target, coverage >= min) by nstd first, then the rest by the objective's
-    penalties. Returns ((n, d) start points in the box, fixed: {name: value} of the best row's other
-    parameters). Raises GradError if DIR holds no compatible dataset."""
+    mean within tol of the target, coverage >= min, of the lining or the section) by nstd first, then the
+    rest by the objective's penalties. The increment of a start is its row's `increment_m`. Returns ((n, d)
+    start points in the box, fixed: {name: value} of the best row's other parameters). Raises GradError
+    if DIR holds no compatible dataset (a dataset without the lining columns for the lining objective)."""
     names = [b[0] for b in box]
+    cols = ["increment_m" if k == INCREMENT else k for k in names]
+    goal, tgt = goal_of(spec, tol_m, objective), spec.target_mean_m * 100
+    mean_c, cov_c, nstd_c = (analysis.metric_column(m, goal.part) for m in ("mean_cm", "coverage", "nstd"))
     try:
         table = reader.read(grid_dir)
         if table.num_rows == 0:
             raise GradError(f"--from {grid_dir}: no sweep dataset there (no metrics/*.parquet)")
         table = analysis.filter_rows(table, [("path", "==", path)])
-        for k in names + ["nstd", "mean_cm", "coverage"]:
+        for k in cols + [nstd_c, mean_c, cov_c]:
             analysis.values(table, k)
+        if table.num_rows and goal.part == analysis.LINING:
+            analysis.check_lining(table)
     except reader.DatasetError as e:
         raise GradError(f"--from {grid_dir}: not a compatible sweep dataset ({e})") from None
     if table.num_rows == 0:
         raise GradError(f"--from {grid_dir}: the dataset has no {path} rows")
-    goal, tgt = goal_of(spec, tol_m), spec.target_mean_m * 100
     good = analysis.candidates(table, goal).to_pylist()
-    ok = goal.meets(table) | ~np.isfinite(analysis.values(table, "nstd"))
+    ok = goal.meets(table) | ~np.isfinite(analysis.values(table, nstd_c))
     rest = [r for r, skip in zip(table.to_pylist(), ok) if not skip]
-    rest.sort(key=lambda r: (abs(r["mean_cm"] - tgt) / tgt) ** 2 + max(spec.min_coverage - r["coverage"], 0.0) ** 2)
+    rest.sort(key=lambda r: (abs(r[mean_c] - tgt) / tgt) ** 2 + max(spec.min_coverage - r[cov_c], 0.0) ** 2)
     good = (good + rest)[:n]
-    pts = np.array([[r[k] for k in names] for r in good], np.float64)
+    pts = np.array([[r[k] for k in cols] for r in good], np.float64)
     lo = np.array([b[1] for b in box])
     hi = np.array([b[2] for b in box])
     skip = set(names) | {"path"}
@@ -175,16 +206,20 @@ class Optimiser:
         import jax.numpy as jnp
         import optax
 
-        from shotsim.objective import objective
+        from shotsim.objective import lining_objective, objective
 
-        self.sim, self.cfg = sim, cfg
+        self.sim, self.cfg = sim, cfg.check()
         self.lo = np.array([b[1] for b in cfg.box], np.float32)
         self.hi = np.array([b[2] for b in cfg.box], np.float32)
         self.sizes = (0, 0)
         self.traces = 0                     # trace counter: one per compilation of the step
         base = cfg.base().validate()
         self.base_arrays = base.arrays()
-        idx = [base.arrays()._fields.index(n) for n in cfg.names]
+        idx = [(k, base.arrays()._fields.index(n)) for k, n in enumerate(cfg.names) if n != INCREMENT]
+        k_inc = cfg.names.index(INCREMENT) if cfg.objective == "lining" else None
+        if k_inc is not None:
+            from sweeps.lining import box_plan
+            self.plan = box_plan(sim, base, {n: (a, b) for n, a, b in cfg.box})
         lo, hi = jnp.asarray(self.lo), jnp.asarray(self.hi)
         if cfg.optimizer == "adam":
             opt = optax.adam(cfg.learning_rate)
@@ -200,9 +235,12 @@ class Optimiser:
         def loss(u, spec):
             p = params_of(u)
             leaves = list(self.base_arrays)
-            for k, i in enumerate(idx):
+            for k, i in idx:
                 leaves[i] = p[k]
-            return objective(sim.dev, type(self.base_arrays)(*leaves), spec, cfg.spec)
+            traj = type(self.base_arrays)(*leaves)
+            if k_inc is None:
+                return objective(sim.dev, traj, spec, cfg.spec)
+            return lining_objective(sim.dev, traj, p[k_inc], spec, cfg.spec, self.plan)
 
         def step(u, state, spec):
             self.traces += 1
@@ -222,7 +260,8 @@ class Optimiser:
 
     def trajectories(self, P) -> list[Trajectory]:
         base = self.cfg.base()
-        return [dataclasses.replace(base, **{n: float(v) for n, v in zip(self.cfg.names, row)}) for row in P]
+        return [dataclasses.replace(base, **{n: float(v) for n, v in zip(self.cfg.names, row) if n != INCREMENT})
+                for row in P]
 
     def ensure_sizes(self, P) -> tuple[int, int]:
         """Grow the padded sizes to fit the points P (n, d) (never shrink: no recompilation back)."""
@@ -304,9 +343,9 @@ def _identity(cfg: GradConfig, starts: np.ndarray, mesh_sha: str, model) -> dict
     d = {"kind": "grad", "path": cfg.path, "box": [list(b) for b in cfg.box], "fixed": dict(cfg.fixed),
          "objective": dataclasses.asdict(cfg.spec), "starts": np.round(starts, 12).tolist(), "steps": cfg.steps,
          "optimizer": cfg.optimizer, "learning_rate": cfg.learning_rate, "n_phases": cfg.n_phases,
-         "tol_m": cfg.tol_m}
+         "tol_m": cfg.tol_m, "objective_kind": cfg.objective}
     return json.loads(json.dumps({"definition": d, "mesh_sha256": mesh_sha, "model": model.as_dict(),
-                                  "dataset_format": 2}, sort_keys=True))
+                                  "dataset_format": engine.DATASET_FORMAT}, sort_keys=True))
 
 
 def done_starts(out_dir: str) -> dict:
@@ -329,11 +368,10 @@ def run_grad(sim, cfg: GradConfig, starts: np.ndarray, out_dir: str, *, sweep_re
              runner=None, on_iter=None, say=None) -> GradSummary:
     """Run (or resume) a gradient sweep into out_dir. starts: (N, d) in the box (cfg.names order).
     runner: as engine.run_grid's (e.g. the Ray runner) for the final evaluation; None = local engine."""
-    from sweeps import engine
-
     say = say or (lambda s: None)
     t0 = time.perf_counter()
     cfg.spec.check()
+    cfg.check()
     if cfg.steps < 1:
         raise GradError(f"--steps must be >= 1, got {cfg.steps}")
     if cfg.n_phases < 1:
@@ -379,14 +417,18 @@ def run_grad(sim, cfg: GradConfig, starts: np.ndarray, out_dir: str, *, sweep_re
             dataset.write_parquet(pa.Table.from_pylist(rows), os.path.join(out_dir, GRAD_DIR, name))
             done.update({r["start"]: r for r in rows})
         have = dataset.done_run_ids(out_dir)
-        need = {}
+        need, ends = {}, {}
         for r in done.values():
+            ends[r["run_id"]] = dataclasses.replace(cfg.base(), **{n: r["end_" + n] for n in cfg.traj_names})
             if r["run_id"] not in have:
-                t = dataclasses.replace(cfg.base(), **{n: r["end_" + n] for n in cfg.names})
-                need[r["run_id"]] = t
+                need[r["run_id"]] = ends[r["run_id"]]
         if need:
             trajs, ids = list(need.values()), list(need)
-            kw = dict(prov=prov)
+            # every end point's row on one lining setup (all end points, so a resume gets the same), its grid
+            # holding the optimised increments too
+            kw = dict(prov=prov, lining=lining_mod.setup_for(
+                sim.scene, list(ends.values()), goal=cfg.goal(),
+                extra_increments=[r.get("end_" + INCREMENT) for r in done.values() if INCREMENT in cfg.names]))
             if runner is None:
                 engine.run_sets(sim, trajs, ids, out_dir, **kw)
             else:

@@ -233,3 +233,39 @@ def section_lining(sim, traj, h, projection_time_s: float, *, goal=None, increme
     out["meets_goal"] = bool(best["meets_goal"])
     out = {k: (v if not isinstance(v, float) or math.isfinite(v) else None) for k, v in out.items()}
     return {**{k: out[k] for k in keys}, "fixed": increment is not None, "increments": [float(x) for x in incs]}
+
+
+def _box_extent(base, box: dict, margin_m: float):
+    """(y0 lo, y0 hi, half-width bound) of a gradient sweep's layers over its box {name: (lo, hi)}."""
+    def top(name):
+        return float(box[name][1]) if name in box else float(getattr(base, name))
+
+    y0 = box.get("y0", (base.y0, base.y0))
+    half = margin_m + (top("radius") if base.has_circles else 0.0) + (0.5 * top("h_dist") if base.is_zigzag else 0.0)
+    return float(y0[0]), float(y0[1]), half
+
+
+def increment_box(scene, base, box: dict) -> tuple:
+    """The default increment box (m) of a gradient sweep's lining objective: 0.10 m up to a bound on the
+    widest section over the box (the path's y extent + FOOTPRINT_M each side), no wider than the mesh
+    allows around the box's middle y0. base: the Trajectory of the fixed values; box {name: (lo, hi)}."""
+    a, b, half = _box_extent(base, box, FOOTPRINT_M)
+    top = min(2.0 * half, max_increment(tuple(scene.y_range), 0.5 * (a + b)))
+    return (INCREMENT_LO_M, round(max(top, INCREMENT_LO_M + 0.05), 3))
+
+
+INCREMENT_LO_M = 0.10
+
+
+def box_plan(sim, base, box: dict):
+    """The shotsim.lining plan of a gradient sweep: one increment anywhere in box["increment"] (widened by
+    1 mm each side, so that the sigmoid's float32 ends stay inside), centred on the middle of the y0 range,
+    the copies reaching every layer of the box. LiningError if the widest period leaves the mesh."""
+    from shotsim.lining import lining_plan, lining_reach
+
+    a, b, half = _box_extent(base, box, LAYER_MARGIN_M)
+    c = 0.5 * (a + b)
+    lo, hi = (float(x) for x in box["increment"])
+    check_increment(hi + 1e-3, tuple(sim.scene.y_range), c, flag="the increment box's top")
+    return lining_plan(sim.dev, sim.layout, box=(max(lo - 1e-3, 1e-3), hi + 1e-3), centre_m=c,
+                       reach_m=lining_reach(a - half, b + half, c))

@@ -14,7 +14,7 @@ import pytest
 from cli_util import assert_one_error_line, cache, call, coarse_mesh, work  # noqa: F401 (fixtures)
 
 FIXED = (("dt", 1.0), ("points_per_circle", 8))
-BOX = {"speed": (0.3, 0.5), "radius": (0.1, 0.4), "frequency": (1.0, 4.0)}
+BOX = {"speed": (0.3, 0.5), "radius": (0.1, 0.4), "frequency": (1.0, 4.0), "z_start": (0.3, 0.7)}
 
 
 @pytest.fixture(scope="module")
@@ -27,8 +27,10 @@ def _cfg(**kw):
     from shotsim.objective import ObjectiveSpec
     from sweeps import grad
     spec = ObjectiveSpec(target_mean_m=0.02, mean_slack_m=0.003, min_coverage=0.8)
-    return grad.GradConfig(path="straight-circles", box=grad.make_box("straight-circles", BOX), spec=spec,
-                           steps=kw.pop("steps", 3), fixed=FIXED, tol_m=0.006, **kw)
+    objective = kw.pop("objective", "section")
+    box = grad.make_box("straight-circles", BOX, increment=(0.2, 0.8) if objective == "lining" else None)
+    return grad.GradConfig(path="straight-circles", box=box, spec=spec, steps=kw.pop("steps", 3), fixed=FIXED,
+                           tol_m=0.006, objective=objective, **kw)
 
 
 def test_grad_sweep_end_to_end_and_resume(sim, tmp_path):
@@ -36,7 +38,7 @@ def test_grad_sweep_end_to_end_and_resume(sim, tmp_path):
     from sweeps import dataset, grad
 
     cfg = _cfg()
-    starts = np.array([[0.45, 0.3, 2.0], [0.35, 0.2, 3.0]])
+    starts = np.array([[0.45, 0.3, 2.0, 0.5], [0.35, 0.2, 3.0, 0.5]])
     out = str(tmp_path / "g")
     s = grad.run_grad(sim, cfg, starts, out)
     assert (s.starts, s.optimised, s.evaluated) == (2, 2, len({r for r in grad.done_starts(out).values()
@@ -76,18 +78,47 @@ def test_grad_sweep_end_to_end_and_resume(sim, tmp_path):
         grad.run_grad(sim, _cfg(steps=4), starts, out)
 
 
+def test_lining_objective_sweep(sim, tmp_path):
+    """The lining objective: the trajectory and the increment optimised together (adam moves the
+    increment), the end points' rows carry the lining columns on one setup whose grid holds the optimised
+    increments, and the best row is the lining's."""
+    import json
+
+    from sweeps import dataset, grad
+
+    cfg = _cfg(objective="lining", steps=3)
+    assert cfg.names[-1] == "increment" and cfg.goal().part == "lining"
+    starts = np.array([[0.45, 0.3, 2.0, 0.5, 0.35], [0.35, 0.2, 3.0, 0.5, 0.6]])
+    out = str(tmp_path / "gl")
+    s = grad.run_grad(sim, cfg, starts, out)
+    side = {r["start"]: r for r in grad.done_starts(out).values()}
+    assert all(0.2 <= r["end_increment"] <= 0.8 for r in side.values())
+    assert max(abs(r["end_increment"] - r["start_increment"]) for r in side.values()) > 1e-4
+    rows = dataset.read_metrics(out).to_pylist()
+    assert all(np.isfinite(r["lining_nstd"]) and r["increment_m"] > 0 for r in rows)
+    setup = json.loads(open(os.path.join(out, "sweep.json")).read())
+    assert setup["identity"]["definition"]["objective_kind"] == "lining"
+    incs = dataset.read_metrics(out)["increment_m"].to_pylist()
+    assert s.best is None or s.best["lining_nstd"] == min(
+        r["lining_nstd"] for r in rows if abs(r["lining_mean_cm"] - 2.0) <= 0.6 and r["lining_coverage"] >= 0.8)
+    assert all(0.1 <= i <= 1.5 for i in incs)
+    with pytest.raises(grad.GradError, match="needs the increment in the box"):
+        grad.run_grad(sim, _cfg(objective="lining").__class__(**{**_cfg().__dict__, "objective": "lining"}),
+                      starts[:, :4], str(tmp_path / "bad"))
+
+
 def test_no_recompile_for_new_values_and_box_reparametrisation(sim):
     from sweeps import grad
 
     opt = grad.Optimiser(sim, _cfg(steps=2))
-    a = opt.run(np.array([[0.45, 0.3, 2.0], [0.4, 0.25, 2.5]]))
+    a = opt.run(np.array([[0.45, 0.3, 2.0, 0.5], [0.4, 0.25, 2.5, 0.5]]))
     sizes = opt.sizes
-    b = opt.run(np.array([[0.46, 0.31, 2.1], [0.41, 0.24, 2.4]]))
+    b = opt.run(np.array([[0.46, 0.31, 2.1, 0.5], [0.41, 0.24, 2.4, 0.5]]))
     assert opt.sizes == sizes
     assert opt.traces == 1                        # one compilation serves new values
     assert not np.allclose(a["trace"], b["trace"])
     # sigmoid box: any u maps inside the box, and the start maps back to itself
-    P = np.asarray(opt.params_of(np.array([[-50.0, 0.0, 50.0]], np.float32)))
+    P = np.asarray(opt.params_of(np.array([[-50.0, 0.0, 50.0, 0.0]], np.float32)))
     assert P[0, 0] == pytest.approx(0.3) and P[0, 1] == pytest.approx(0.25) and P[0, 2] == pytest.approx(4.0)
 
 
@@ -96,7 +127,7 @@ def test_lbfgs_runs_and_counts_line_search(sim):
     from sweeps import grad
 
     opt = grad.Optimiser(sim, _cfg(steps=2, optimizer="lbfgs"))
-    r = opt.run(np.array([[0.45, 0.3, 2.0]]))
+    r = opt.run(np.array([[0.45, 0.3, 2.0, 0.5]]))
     assert np.isfinite(r["trace"]).all()
     assert r["simulations"][0] >= 2 * 2            # at least one value_and_grad per iteration
     assert r["trace"][0, 1] <= r["trace"][0, 0] + 1e-6    # the line search never accepts an increase
@@ -116,6 +147,9 @@ def test_starts_from_grid_and_bad_dirs(tmp_path):
     m["mean_cm"] = np.array([6.0, 5.1, 4.2])
     m["coverage"] = np.array([0.95, 0.95, 0.95])
     m["nstd"] = np.array([0.3, 0.5, 0.4])
+    for k in ("mean_cm", "std_cm", "nstd", "max_cm", "coverage"):      # the lining as the section here
+        m["lining_" + k] = m[k]
+    m["increment_m"], m["advance_m_per_min"] = np.array([0.3, 0.4, 0.5]), np.full(3, 0.1)
     dataset.write_batch(str(d), trajs, ["a", "b", "c"], m, np.array([1, 2, 3]), provenance={"batch_wall_s": 0.0})
     spec = ObjectiveSpec(target_mean_m=0.05, min_coverage=0.9)
     box = grad.make_box("straight-circles")
@@ -123,6 +157,12 @@ def test_starts_from_grid_and_bad_dirs(tmp_path):
     # rows meeting the constraints first (v 0.4, nstd 0.5), then the nearest miss (v 0.5, mean 4.2)
     assert P[:, 0].tolist() == pytest.approx([0.4, 0.5], abs=0.01)
     assert fixed["dt"] == 0.2 and fixed["points_per_circle"] == 16 and "speed" not in fixed
+    # the lining objective's starts carry their rows' increments; the section objective reads the section
+    lbox = grad.make_box("straight-circles", increment=(0.1, 1.0))
+    P2, _ = grad.starts_from_grid(str(d), "straight-circles", 2, spec, 0.005, lbox)
+    assert [b[0] for b in lbox][-2:] == ["z_start", "increment"] and P2[:, -1].tolist() == pytest.approx([0.4, 0.5])
+    P3, _ = grad.starts_from_grid(str(d), "straight-circles", 2, spec, 0.005, box, objective="section")
+    np.testing.assert_allclose(P3, P)
     with pytest.raises(grad.GradError, match="no zigzag rows"):
         grad.starts_from_grid(str(d), "zigzag", 2, spec, 0.005, grad.make_box("zigzag"))
     with pytest.raises(grad.GradError, match="no sweep dataset"):

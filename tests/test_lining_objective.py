@@ -1,0 +1,115 @@
+"""The lining objective (shotsim.objective.lining_objective, issue 12): gradients in the trajectory AND the
+increment against float64 central differences (as tests/test_objective.py), and agreement of its lining
+statistics with shotsim.lining's exact metrics on the exact kernel's layer."""
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from shotsim import Simulator, TrajArrays, Trajectory
+from shotsim.objective import ObjectiveSpec, lining_objective, objective_sizes
+
+SPEC = ObjectiveSpec(target_mean_m=0.05, mean_slack_m=0.002, min_coverage=0.95)
+NAMES = ("speed", "radius", "frequency", "z_start")
+BOX = (0.25, 0.75)                                   # the increment's box (m)
+
+
+@pytest.fixture(scope="module")
+def sim(coarse_scene):
+    return Simulator(coarse_scene)
+
+
+@pytest.fixture(scope="module")
+def plan(sim):
+    from shotsim.lining import lining_plan
+    return lining_plan(sim.dev, sim.layout, box=BOX, centre_m=0.0, reach_m=0.7)
+
+
+def _f64(tree):
+    return jax.tree_util.tree_map(
+        lambda x: jnp.asarray(x, jnp.float64) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating) else x, tree)
+
+
+def _arrays(trajs, dtype):
+    return TrajArrays(*(jnp.asarray(np.array([getattr(t, n) for t in trajs]), dtype) for n in TrajArrays._fields))
+
+
+def _value_and_grad(sim, plan, nv, ns, dev):
+    ss = sim.spec(Trajectory(path="straight-circles"), n_vertices=nv, n_steps=ns)
+    f = lambda t, d: lining_objective(dev, t, d, ss, SPEC, plan)
+    return jax.jit(jax.vmap(jax.value_and_grad(f, argnums=(0, 1), has_aux=True)))
+
+
+def test_gradient_in_trajectory_and_increment_float64(sim, plan):
+    """Central differences with steps h and 2h, relative 1e-8 (the polygon path and the raster's bilinear
+    reads have kinks; the increment's is piecewise linear), at two random points; most differences must
+    be well conditioned and those agree with the gradient within 1e-3."""
+    rng = np.random.default_rng(11)
+    base = dict(speed=0.45, radius=0.3, frequency=4.0, z_start=0.5, dt=0.5, points_per_circle=8)
+    points = []
+    for _ in range(2):
+        d = dict(base, speed=0.45 + 0.08 * rng.uniform(-1, 1), radius=0.3 + 0.08 * rng.uniform(-1, 1),
+                 frequency=4.0 + rng.uniform(-1, 1), z_start=0.5 + 0.2 * rng.uniform(-1, 1))
+        points.append((Trajectory(path="straight-circles", **d), float(rng.uniform(0.35, 0.65))))
+    with jax.enable_x64(True):
+        batch, incs, where = [], [], []
+        for t, d in points:
+            batch.append(t)
+            incs.append(d)
+            for k in NAMES + ("increment",):
+                step = 1e-8 * (d if k == "increment" else abs(getattr(t, k)))
+                for m in (1, -1, 2, -2):
+                    if k == "increment":
+                        batch.append(t)
+                        incs.append(d + m * step)
+                    else:
+                        batch.append(dataclasses.replace(t, **{k: getattr(t, k) + m * step}))
+                        incs.append(d)
+                where.append((k, step))
+        nv, ns = objective_sizes(sim.measure(batch))
+        f = _value_and_grad(sim, _f64(plan), nv, ns, _f64(sim.dev))
+        (J, aux), (gt, gd) = f(_arrays(batch, jnp.float64), jnp.asarray(incs, jnp.float64))
+        J = np.asarray(J)
+        assert J.dtype == np.float64 and np.isfinite(J).all()
+        n_per = 1 + 4 * (len(NAMES) + 1)
+        checked, rows = 0, []
+        for n, (k, step) in enumerate(where):
+            i0 = (n // (len(NAMES) + 1)) * n_per
+            j = i0 + 1 + 4 * (n % (len(NAMES) + 1))
+            fd1 = (J[j] - J[j + 1]) / (2 * step)
+            fd2 = (J[j + 2] - J[j + 3]) / (4 * step)
+            ad = float(np.asarray(gd)[i0] if k == "increment" else np.asarray(getattr(gt, k))[i0])
+            well = abs(fd1 - fd2) <= 1e-4 * abs(fd1) and abs(fd1) > 1e-6
+            rows.append((k, ad, fd1, fd2, well))
+            if well:
+                checked += 1
+                assert abs(ad - fd1) <= 1e-3 * abs(fd1), (k, ad, fd1, fd2)
+        assert checked >= 0.75 * len(where), rows
+        assert any(r[0] == "increment" and r[4] for r in rows), rows    # the increment is checked, not skipped
+
+
+def test_lining_stats_match_the_exact_lining(sim, plan):
+    """With the exact kernel (no smoothing) the objective's lining mean and nstd are shotsim.lining's
+    metrics of the same layer (the coverage is the smooth indicator: close to, not equal to, the share)."""
+    from shotsim.lining import lining_metrics
+
+    t = Trajectory(path="straight-circles", speed=0.45, radius=0.3, frequency=4.0, dt=0.5, points_per_circle=8)
+    sh = sim.shapes(t)
+    ss = sim.spec(t, n_vertices=sh.n_vertices + 1, n_steps=sh.n_steps + 32)
+    exact = dataclasses.replace(SPEC, thickness_smooth_cm=0.0)
+    J, aux = jax.jit(lambda a, d: lining_objective(sim.dev, a, d, ss, exact, plan))(t.arrays(), jnp.float32(0.5))
+    from shotsim.objective import simulate_phases
+
+    h_end = simulate_phases(sim.dev, t.arrays(), ss, smooth_end=True)[0][0]      # the objective's own layer
+    m = lining_metrics(plan, h_end, jnp.array([0.5]))
+    assert float(aux["mean_m"]) * 100 == pytest.approx(float(m["mean_cm"][0]), rel=1e-5)
+    assert float(aux["nstd"]) == pytest.approx(float(m["nstd"][0]), rel=1e-5)
+    assert float(aux["std_m"]) * 100 == pytest.approx(float(m["std_cm"][0]), rel=1e-5)
+    assert abs(float(aux["coverage"]) - float(m["coverage"][0])) < 0.02
+    # against the exact kernel's layer: the smooth end adds the fractional last step and circle point
+    e = lining_metrics(plan, sim.run(t, sh).heightmap, jnp.array([0.5]))
+    assert float(aux["mean_m"]) * 100 == pytest.approx(float(e["mean_cm"][0]), rel=1e-2)
+    assert float(aux["nstd"]) == pytest.approx(float(e["nstd"][0]), rel=2e-2)
+    assert np.isnan(np.asarray(lining_objective(sim.dev, t.arrays(), jnp.float32(0.8), ss, exact, plan)[0]))
