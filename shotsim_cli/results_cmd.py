@@ -1,7 +1,7 @@
 """`shotsim results best|plot|report DIR...`: analysis of sweep datasets (results.analysis, results.plots,
 results.report; docs/results.md).
 
-    shotsim results best DIR... [goal flags] [--where EXPR]... [--json] [--out-params FILE.json]
+    shotsim results best DIR... [goal flags] [--where EXPR]... [--json] [--out-params FILE.json] [--executable K]
     shotsim results plot DIR... --kind ranked|params3d|heightmap|profile|tradeoff|pareto --out FILE.png [goal flags]
     shotsim results report DIR... --out report.html [goal flags]
 
@@ -18,7 +18,8 @@ import json
 import os
 import sys
 
-from shotsim_cli.args import add_goal_arguments, add_subcommands, cell, goal_from_args, lining_line, section_table
+from shotsim_cli.args import (add_goal_arguments, add_subcommands, cell, goal_from_args, lining_line, positive_int,
+                              section_table)
 from shotsim_cli import table_cmd
 
 
@@ -75,6 +76,8 @@ def format_best(s: dict) -> str:
 
 def run_best(args) -> int:
     analysis, goal, table = _load(args)
+    if getattr(args, "executable", None):
+        return run_executable(args, goal, table)
     row = analysis.select(table, goal)
     s = analysis.summary(row, goal)
     if args.out_params:
@@ -85,6 +88,33 @@ def run_best(args) -> int:
         print(format_best(s))
         if args.out_params:
             print(f"params   {args.out_params} (shotsim simulate --params / shotsim plan --params)")
+    return 0
+
+
+def run_executable(args, goal, table) -> int:
+    """--executable K: plan, execute (virtual time) and deposit the best K rows; rank them as executed
+    (results.executable); print planned against executed; write the winner with --out-params."""
+    from results import executable
+
+    r = executable.choose(table, goal, args.executable, say=None if args.json else print)
+    if args.out_params:
+        executable.write_winner(args.out_params, r, goal)
+    if args.json:
+        keep = ("run_id", "params", "increment_m", "planned", "executed", "plan", "planned_rank", "executed_rank",
+                "meets_goal", "score")
+        doc = {"goal": r["goal"], "meets_goal": r["meets_goal"],
+               "candidates": [{k: c[k] for k in keep} for c in r["candidates"]], "skipped": r["skipped"]}
+        sys.stdout.write(json.dumps(doc, indent=2, allow_nan=False, default=float) + "\n")
+        return 0
+    print(f"executed {len(r['candidates'])} candidates; ranked by {r['goal']} as executed")
+    print("\n".join(executable.table_lines(r)))
+    for sk in r["skipped"]:
+        print(f"skipped  {sk['run_id']} (planned rank {sk['planned_rank']}): cannot be planned")
+    w = r["winner"]
+    print(f"best     {w['run_id']} as executed (planned rank {w['planned_rank']})"
+          + ("" if r["meets_goal"] else ": no candidate meets the goal as executed, the closest is kept"))
+    if args.out_params:
+        print(f"params   {args.out_params} (shotsim simulate --params / shotsim plan --params)")
     return 0
 
 
@@ -134,6 +164,9 @@ def _add_best(p):
     p.add_argument("--json", action="store_true", help="print the chosen row as JSON (metrics.json shape) only")
     p.add_argument("--out-params", metavar="FILE.json",
                    help="write the chosen set as a params file for shotsim simulate/plan --params")
+    p.add_argument("--executable", type=positive_int, default=None, metavar="K",
+                   help="plan the best K rows, execute each through the emulator's motion model (virtual time), "
+                        "deposit what was executed and choose by the executed metrics")
 
 
 # = results.plots.KINDS / TRADEOFF_X (a test keeps them equal); not imported, so parsing needs no matplotlib
