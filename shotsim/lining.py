@@ -47,7 +47,7 @@ def default_increments(max_m: float, *, lo: float = INCREMENT_MIN_M, step: float
 
 def lining_reach(y_lo, y_hi, centre_m: float, *, step: float = 0.1) -> float:
     """A `reach_m` for layers with section bounds y_lo, y_hi (m, arrays over a batch): the largest distance
-    from centre_m to a bound, rounded up to `step` (so that batches share a compilation)."""
+    measured from centre_m to a bound, rounded up to `step` (so that batches share a compilation)."""
     far = max(float(np.max(centre_m - np.asarray(y_lo))), float(np.max(np.asarray(y_hi) - centre_m)), step)
     return float(step * math.ceil(far / step - 1e-9))
 
