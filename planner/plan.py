@@ -114,17 +114,20 @@ def _plan_sections(scene, traj, robot, cell, sections, increment, method, cost, 
     out = []
     for mp in paths:
         car_y = cell.car_y - mp.section * increment
-        failure = None
-        for roll in ROLL_OFFSETS_DEG:       # the spray is axisymmetric: turning every target about its z is free
+        failure, sp = None, None
+        # the spray is axisymmetric: turning every target about its z is free. With breaks allowed, every roll
+        # is tried without breaks first (a break stops the spray), then with them
+        passes = [None, breaks] if breaks is not None else [None]
+        for brk, roll in ((b, r) for b in passes for r in ROLL_OFFSETS_DEG):
             try:
                 sp = _plan_section(mp, _rolled(mp.W_T_tcp, roll), car_y, roll, robot, cell, traj, method, cost,
-                                   breaks, worlds, min_wrist_z, roll_step_deg, tilt_step_deg, max_tilt_deg, tm)
+                                   brk, worlds, min_wrist_z, roll_step_deg, tilt_step_deg, max_tilt_deg, tm)
                 break
             except NoSolution as e:
                 failure = failure or e
                 if "none of the" in str(e):
                     raise
-        else:
+        if sp is None:
             raise NoSolution(f"section {mp.section}: {failure} (also with every roll offset of the path "
                              f"{', '.join(f'{r:g}' for r in ROLL_OFFSETS_DEG[1:])} deg)"
                              + ("" if breaks is not None or method != "optimal" else

@@ -13,7 +13,6 @@ candidates are then ranked by the goal read on their EXECUTED metrics (the linin
 from __future__ import annotations
 
 import dataclasses
-import sys
 import time
 
 import numpy as np
@@ -26,14 +25,14 @@ from shotsim.lining import (advance_m_per_min, choose_increment, default_increme
 from shotsim.metrics import METRIC_NAMES, nested
 
 LINING_KEYS = ("mean_cm", "std_cm", "nstd", "max_cm", "coverage")
-BREAK_PENALTY = 1.0          # cost (rad of joint travel) of one reconfiguration break when a set needs them
+BREAK_PENALTY = 100.0        # cost (rad of joint travel) of a reconfiguration break: only where no linear move exists
 
 
 def plan_set(scene, traj, *, robot: str = "irb6700", sections: int = 1, increment: float = 0.0,
              collisions: bool = True, zone_m: float | None = None, **plan_kw) -> dict:
     """The plan.json object of one set on a scene, as `shotsim plan --params` makes it with the default
-    cell (car 0.8 m behind the first section, following traj.y0); where no joint path of linear moves
-    exists, as `shotsim plan --breaks BREAK_PENALTY` (reconfiguration breaks: joint moves with the spray
+    cell (car 0.8 m behind the first section, following traj.y0) and `--breaks BREAK_PENALTY`: where no
+    roll of the path has a joint path of linear moves, reconfiguration breaks (joint moves with the spray
     off, which the executed layer then shows). zone_m: the corner zone of the linear moves (default
     planner.export.ZONE_M); plan_kw go to planner.plan.plan_sections (method, cost, breaks, ...). Raises
     planner.search.NoSolution when the set cannot be planned."""
@@ -42,19 +41,12 @@ def plan_set(scene, traj, *, robot: str = "irb6700", sections: int = 1, incremen
     from planner.plan import plan_sections
     from planner.robot import load_robot
 
-    from planner.search import NoSolution
-
     cell = load_cell(None, robot=robot)
     cell = dataclasses.replace(cell, car_y=cell.car_y + traj.y0)
     rob = load_robot(cell.robot)
-    try:
-        secs = plan_sections(scene, traj, rob, cell, sections=sections, increment=increment, collisions=collisions,
-                             **plan_kw)
-    except NoSolution:
-        if "breaks" in plan_kw or "none of the" in str(sys.exc_info()[1]):
-            raise
-        secs = plan_sections(scene, traj, rob, cell, sections=sections, increment=increment, collisions=collisions,
-                             breaks=BREAK_PENALTY, **plan_kw)
+    plan_kw.setdefault("breaks", BREAK_PENALTY)
+    secs = plan_sections(scene, traj, rob, cell, sections=sections, increment=increment, collisions=collisions,
+                         **plan_kw)
     kw = {} if zone_m is None else {"zone_m": float(zone_m)}
     return plan_dict(rob, cell, secs, traj, **kw)
 

@@ -248,7 +248,7 @@ class Emulator:
         None). Returns (ok, code, text). Refuses the whole run on a limit violation or a full buffer."""
         q = np.array([p[1] for p in points], dtype=np.float64)
         with self.cond:
-            prev = self.ex.q[-1] if self.ex.n else None
+            prev = self.last_point()
             v = limit_violation(q, self.lim, previous=prev, max_jump_rad=self.max_jump_rad, first_index=points[0][0])
             if v is not None:
                 return False, 422, v[1]
@@ -258,6 +258,13 @@ class Emulator:
             self.acked = points[-1][0]
             self.cond.notify_all()
         return True, 0, ""
+
+    def last_point(self):
+        """(cond held) Joints (6,) of the last committed point (a linear point may still wait for its successor
+        before its corner path is added: robot_link.zones), or None."""
+        if self.path is not None and self.path.pending is not None:
+            return np.asarray(self.path.pending[1], np.float64)
+        return self.ex.q[-1] if self.ex.n else None
 
     def stop_motion(self):
         """STOP: forget the vertices after the segment being executed; the robot brakes and halts at its

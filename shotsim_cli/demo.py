@@ -1,12 +1,18 @@
 """`make demo` (python -m shotsim_cli.demo): the whole job on the built-in default tunnel, one command, no input.
 
-1. sweep    the report's Table 1 grid (straight-circles, 1000 sets) into a resumable Parquet dataset
-2. best     the set of least normalised std under the report's constraints (mean 5 ± 0.5 cm, coverage ≥ 0.9)
-3. plan     that set as a reachable, collision-free joint path of the IRB 6700 on the tunnel mesh
+1. sweep    the report's Table 1 grid (straight-circles, 1000 sets) into a resumable Parquet dataset, with the
+            lining of every set (the steady-state layer of a run of sections at its best increment)
+2. choose   the best 5 sets by the lining under the report's constraints (mean 5 ± 0.5 cm, coverage ≥ 0.9),
+            each planned and executed in virtual time through the emulator's motion model and deposited
+            as executed; the one whose EXECUTED lining best meets the goal (results best --executable 5)
+3. plan     a run of N sections of that set at its increment (at least 2.4 m of tunnel and a steady middle)
+            as a reachable, collision-free joint path of the IRB 6700 on the tunnel mesh
 4. execute  the robot emulator (a virtual controller) connects over loopback TCP; the plan is sent in
-            acknowledged batches and executed with the robot's joint speed and acceleration limits
-5. predict  the deposit re-simulated from the executed log, next to the planned one
-6. report   one self-contained HTML page: the sweep, the best sets, plots, the plan and the executed result
+            acknowledged batches and executed with the robot's joint speed and acceleration limits and the
+            plan's corner zones
+5. predict  the planned run (simulate --sections) and the deposit re-simulated from the executed log
+6. report   one self-contained HTML page: the sweep, the best sets, the pareto plot, the choice, the plan and
+            the planned and executed lining side by side; runs/demo/summary.json holds the numbers
 
 Every step goes through the same code as its `shotsim` subcommand (the flags are shown), so what the demo does
 the CLI does. Outputs go to $SHOTSIM_RUNS/demo/ (default ./runs/demo/); a second run reuses the finished sweep
@@ -25,7 +31,9 @@ import time
 PRESET = "table1"
 # SHOTSIM_DEMO_GRID=FILE.toml runs the demo on a smaller grid (a subset of Table 1, say) instead of the preset
 GRID_ENV = "SHOTSIM_DEMO_GRID"
-EMULATOR_TIMEOUT_S = 600.0
+EMULATOR_TIMEOUT_S = 1800.0
+EXECUTABLE = 5               # candidates planned and executed for the choice (results best --executable)
+RUN_MIN_M = 2.4              # the executed run covers at least this much tunnel (N increments)
 
 
 def runs_root() -> str:
@@ -87,32 +95,84 @@ def _pre(text: str) -> str:
     return f"<pre>{html.escape(text)}</pre>"
 
 
-def extra_sections(plan_dir: str, sim_dir: str) -> list:
-    """(title, html) sections of the report for the plan and the as-executed prediction."""
+def run_geometry(increment: float, width: float, y0: float) -> dict:
+    """The demo's run of sections at the chosen increment: N sections covering at least RUN_MIN_M of tunnel
+    (N increments) and enough for a steady middle period (every section whose layer reaches the middle
+    window is in the run: N >= 2 ceil((W/2 + Δy/2) / Δy) + 1, docs/lining.md), centred on the chosen set's
+    y0 (first section at y0 + (N - 1) Δy / 2). Returns {sections, increment_m, y0_first_m, centre_m}."""
+    steady = 2 * math.ceil((0.5 * width + 0.5 * increment) / increment - 1e-9) + 1
+    n = max(math.ceil(RUN_MIN_M / increment - 1e-9), steady, 2)
+    return {"sections": int(n), "increment_m": float(increment), "y0_first_m": y0 + 0.5 * (n - 1) * increment,
+            "centre_m": float(y0)}
+
+
+def run_side(scene, h_mesh, run: dict, projection_time_s: float) -> dict:
+    """planned / executed side of summary.json from a run's combined layer h (nf,) m mesh order:
+    projection_time_s (spray time of the whole run), section (the "3/3" metrics of the run's layer as one
+    section), lining (shotsim.lining.run_lining_metrics over the middle period, the window of one increment
+    around the run's centre) with advance_m_per_min (N increments in the run's spray time)."""
+    import numpy as np
+
+    from shotsim.lining import run_lining_metrics
+    from shotsim.metrics import section_metrics
+
+    c = scene.face_centroids
+    h = np.asarray(h_mesh, np.float32)
+    sec = {k: float(v) for k, v in section_metrics(h, c[:, 1], c[:, 2], scene.ground_z).items()}
+    lin = run_lining_metrics(h, c[:, 1], c[:, 2], scene.ground_z, run["increment_m"], centre_m=run["centre_m"])
+    lining = {k: float(np.asarray(lin[k])) for k in ("mean_cm", "std_cm", "nstd", "max_cm", "coverage")}
+    lining.update(increment_m=run["increment_m"],
+                  advance_m_per_min=run["sections"] * run["increment_m"] / projection_time_s * 60.0)
+    return {"projection_time_s": float(projection_time_s),
+            "section": {k: sec[k] for k in ("mean_cm", "std_cm", "nstd", "max_cm", "coverage")}, "lining": lining}
+
+
+def spray_time_s(log_path: str) -> float:
+    """Seconds of an executed log with the spray on (robot time)."""
+    import numpy as np
+
+    from robot_link.emulator import read_log
+
+    a = read_log(log_path)
+    return float(np.sum(np.diff(a["t_s"])[a["spray"][:-1]]))
+
+
+def _side_by_side(cells) -> str:
+    return "<table><tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr></table>"
+
+
+def extra_sections(plan_dir: str, sim_dir: str, summary: dict, best: dict) -> list:
+    """(title, html) sections of the report: the executed-aware choice, the plan, and the run's planned and
+    executed lining side by side (heightmaps and metrics)."""
     from results.report import img_tag
 
     with open(os.path.join(plan_dir, "report.txt"), encoding="utf-8") as f:
         plan_txt = f.read()
-    with open(os.path.join(sim_dir, "executed", "metrics.json"), encoding="utf-8") as f:
-        ex = json.load(f)
-    with open(os.path.join(sim_dir, "metrics.json"), encoding="utf-8") as f:
-        planned = json.load(f)
-    rows = [("planned", planned["sections"], planned["projection_time_s"]),
-            ("replayed at constant speed", ex["replay_constant_speed"]["sections"],
-             ex["replay_constant_speed"]["projection_time_s"]),
-            ("as executed", ex["executed"]["sections"], ex["executed"]["projection_time_s"])]
-    cells = "".join(f"<tr><td>{html.escape(n)}</td><td>{_num(s['3/3']['mean_cm'], 2)}</td>"
-                    f"<td>{_num(s['3/3']['nstd'], 3)}</td><td>{_num(s['1/3']['nstd'], 3)}</td>"
-                    f"<td>{_num(s['3/3']['coverage'], 3)}</td><td>{_num(t, 1)}</td></tr>" for n, s, t in rows)
-    table = ("<table><tr><th>deposit</th><th>mean cm</th><th>nstd</th><th>nstd 1/3</th><th>coverage</th>"
-             f"<th>spray time s</th></tr>{cells}</table>")
+    ex = best.get("executable") or {}
+    run, p, e = summary["run"], summary["planned"], summary["executed"]
+    rows = [("spray time s", "projection_time_s", None, 1)] + \
+        [(f"run (3/3) {k}", "section", k, 3) for k in ("mean_cm", "nstd", "coverage")] + \
+        [(f"lining {k}", "lining", k, 3) for k in ("mean_cm", "nstd", "max_cm", "coverage", "advance_m_per_min")]
+    val = lambda side, key, k: side[key] if k is None else side[key][k]
+    cells = "".join(f"<tr><td>{html.escape(n)}</td><td>{_num(val(p, key, k), d)}</td><td>{_num(val(e, key, k), d)}</td></tr>"
+                    for n, key, k, d in rows)
+    table = f"<table><tr><th></th><th>planned</th><th>executed</th></tr>{cells}</table>"
+    maps = _side_by_side([img_tag(os.path.join(sim_dir, "sections", "heightmap.png"), "planned run"),
+                          img_tag(os.path.join(sim_dir, "executed", "heightmap.png"), "executed run")])
+    choice = (f"<p>{html.escape(str(ex.get('candidates', '?')))} candidates planned and executed in virtual time "
+              f"(<code>shotsim results best --executable {EXECUTABLE}</code>), ranked by {html.escape(ex.get('goal', ''))} "
+              f"as executed; chosen {html.escape(str(best.get('run_id')))} at Δy {_num(run['increment_m'], 2)} m "
+              f"(executed single section: lining mean {_num(ex.get('executed', {}).get('lining', {}).get('mean_cm'), 2)} "
+              f"cm, nstd {_num(ex.get('executed', {}).get('lining', {}).get('nstd'), 3)}).</p>")
+    head = (f"<p>{run['sections']} sections at Δy {_num(run['increment_m'], 2)} m, centred on y {_num(run['centre_m'], 2)} "
+            "m; the lining is measured over the middle period (one increment around the centre). Planned: "
+            "<code>simulate --sections</code>; executed: the plan sent over loopback TCP to the robot emulator "
+            "(joint limits, corner zones, docs/protocol.md) and the deposit re-simulated from its log.</p>")
     return [
+        ("Executed-aware choice", choice),
         ("Robot plan (IRB 6700 on the rail car)",
-         img_tag(open(os.path.join(plan_dir, "path.png"), "rb").read(), "planned path on the wall") + _pre(plan_txt)),
-        ("As executed on the robot emulator",
-         "<p>The emulator slows the TCP at corners (joint speed and acceleration limits), so the layer it lays "
-         "differs from the constant-speed plan.</p>" + table
-         + img_tag(open(os.path.join(sim_dir, "executed", "heightmap.png"), "rb").read(), "executed heightmap")),
+         img_tag(os.path.join(plan_dir, "path.png"), "planned path on the wall") + _pre(plan_txt)),
+        ("The lining: planned and executed run side by side", head + table + maps),
     ]
 
 
@@ -120,13 +180,27 @@ def _num(v, prec):
     return "n/a" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{prec}f}"
 
 
+def _write_run_params(best_path: str, out_path: str, run: dict) -> None:
+    """The chosen params file with y0 moved to the run's first section."""
+    from results.export import write_json
+
+    with open(best_path, encoding="utf-8") as f:
+        doc = json.load(f)
+    doc["params"] = dict(doc["params"], y0=run["y0_first_m"])
+    write_json(out_path, doc)
+
+
 def demo() -> int:
+    from planner.scene_cache import load_scene_for
     from results.analysis import Goal
+    from results.executable import BREAK_PENALTY
+    from results.export import write_json
     from results.report import build_report
 
     root = os.path.join(runs_root(), "demo")
     sweep_dir = os.path.join(root, "sweep")
     best = os.path.join(root, "best.json")
+    run_params = os.path.join(root, "run.json")
     plan_dir = os.path.join(root, "plan")
     sim_dir = os.path.join(root, "simulate")
     log_path = os.path.join(root, "executed.csv")
@@ -143,31 +217,68 @@ def demo() -> int:
 
     grid = ("--grid", os.environ[GRID_ENV]) if os.environ.get(GRID_ENV) else ("--preset", PRESET)
     timed("sweep", shotsim, "sweep", "grid", *grid, "--out", sweep_dir)
-    timed("best", shotsim, "results", "best", sweep_dir, "--out-params", best)
-    for d in (plan_dir, sim_dir):                  # plan and simulate refuse to overwrite a previous demo's output
-        _clear(d)
-    timed("plan", shotsim, "plan", "--params", best, "--out", plan_dir)
-    ex = timed("execute", execute_on_emulator, plan_dir, log_path)
-    timed("simulate", shotsim, "simulate", "--params", best, "--executed", log_path, "--out", sim_dir)
-    print(f"\n$ shotsim results report {sweep_dir} --out {report}   (plus the plan and the executed result)")
-    rep = timed("report", lambda: build_report(sweep_dir, report, Goal(),
-                                               title="shotsim demo: default tunnel, Table 1 grid",
-                                               extra_sections=extra_sections(plan_dir, sim_dir)))
+    timed("best", shotsim, "results", "best", sweep_dir, "--executable", EXECUTABLE, "--out-params", best)
     with open(best, encoding="utf-8") as f:
         chosen = json.load(f)
-    p, s = chosen["params"], chosen["sections"]["3/3"]
+    inc = float(chosen["executable"]["increment_m"])
+    run = run_geometry(inc, float(chosen["section_width_m"]), float(chosen["params"]["y0"]))
+    _write_run_params(best, run_params, run)
+    n, dy = str(run["sections"]), f"{inc:g}"
+    for d in (plan_dir, sim_dir):                  # plan and simulate refuse to overwrite a previous demo's output
+        _clear(d)
+    timed("plan", shotsim, "plan", "--params", run_params, "--sections", n, "--increment", dy,
+          "--breaks", f"{BREAK_PENALTY:g}", "--out", plan_dir)
+    ex = timed("execute", execute_on_emulator, plan_dir, log_path)
+    timed("simulate", shotsim, "simulate", "--params", run_params, "--sections", n, "--increment", dy,
+          "--executed", log_path, "--out", sim_dir)
+    scene, _ = load_scene_for(None)
+    summary = timed("summary", make_summary, scene, chosen, run, sim_dir, log_path)
+    summary["emulator"] = ex
+    write_json(os.path.join(root, "summary.json"), summary)
+    print(f"\n$ shotsim results report {sweep_dir} --out {report}   (plus the choice, the plan and the executed run)")
+    rep = timed("report", lambda: build_report(sweep_dir, report, Goal(),
+                                               title="shotsim demo: default tunnel, Table 1 grid, lining by execution",
+                                               extra_sections=extra_sections(plan_dir, sim_dir, summary, chosen)))
+    p = chosen["params"]
+    pl, exs = summary["planned"], summary["executed"]
     print("\n" + "=" * 78)
-    print(f"best set   {p['path']}, v {p['speed']:g} m/s, r {p['radius']:g} m, λ {p['frequency']:g}/m: mean "
-          f"{s['mean_cm']:.2f} cm, nstd {s['nstd']:.3f}, coverage {s['coverage']:.3f} ({chosen.get('goal', '')})")
-    print(f"executed   {ex['executed']}/{ex['points']} points on the emulator in {ex['robot_time_s']:.0f} s robot time")
+    print(f"chosen     {p['path']}, v {p['speed']:g} m/s, r {p['radius']:g} m, λ {p['frequency']:g}/m at Δy {inc:g} m "
+          f"({chosen['executable']['goal']}, as executed)")
+    print(f"run        {run['sections']} sections, {ex['executed']}/{ex['points']} points on the emulator in "
+          f"{ex['robot_time_s']:.0f} s robot time")
+    for name, side in (("planned", pl), ("executed", exs)):
+        print(f"{name:<11}lining mean {side['lining']['mean_cm']:.2f} cm, nstd {side['lining']['nstd']:.3f}, "
+              f"coverage {side['lining']['coverage']:.3f}; spray {side['projection_time_s']:.0f} s; run (3/3) mean "
+              f"{side['section']['mean_cm']:.2f} cm, nstd {side['section']['nstd']:.3f}")
+    print(f"difference executed - planned: lining mean {summary['difference']['lining_mean_rel']:+.1%}, "
+          f"lining nstd {summary['difference']['lining_nstd']:+.3f}")
     print("timings    " + ", ".join(f"{k} {v:.1f} s" for k, v in steps.items())
           + f"; total {time.monotonic() - t0:.1f} s")
     print("outputs")
-    for label, path in (("dataset", sweep_dir), ("best set", best), ("plan", plan_dir), ("executed log", log_path),
-                        ("simulation", sim_dir), ("report", report)):
+    for label, path in (("dataset", sweep_dir), ("chosen set", best), ("run params", run_params), ("plan", plan_dir),
+                        ("executed log", log_path), ("simulation", sim_dir), ("summary", os.path.join(root, "summary.json")),
+                        ("report", report)):
         print(f"  {label:<13}{path}")
     print(f"open {os.path.abspath(rep['path'])} in a browser")
     return 0
+
+
+def make_summary(scene, chosen: dict, run: dict, sim_dir: str, log_path: str) -> dict:
+    """summary.json: chosen (params + increment_m), run, planned and executed (run_side), difference."""
+    import numpy as np
+
+    with open(os.path.join(sim_dir, "metrics.json"), encoding="utf-8") as f:
+        single = json.load(f)
+    h_p = np.load(os.path.join(sim_dir, "sections", "heightmap.npy"))
+    h_e = np.load(os.path.join(sim_dir, "executed", "heightmap.npy"))
+    planned = run_side(scene, h_p, run, run["sections"] * float(single["projection_time_s"]))
+    executed = run_side(scene, h_e, run, spray_time_s(log_path))
+    diff = {"lining_mean_rel": executed["lining"]["mean_cm"] / planned["lining"]["mean_cm"] - 1.0,
+            "lining_nstd": executed["lining"]["nstd"] - planned["lining"]["nstd"],
+            "projection_time_rel": executed["projection_time_s"] / planned["projection_time_s"] - 1.0}
+    return {"chosen": dict(chosen["params"], increment_m=run["increment_m"], run_id=chosen.get("run_id")),
+            "run": run, "planned": planned, "executed": executed, "difference": diff,
+            "executable": chosen.get("executable")}
 
 
 def _clear(d: str) -> None:

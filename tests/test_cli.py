@@ -328,8 +328,10 @@ frequency = [5]
 
 @pytest.mark.slow
 def test_demo_end_to_end(tmp_path, monkeypatch, cache):
-    """make demo on a two-set subset of Table 1: sweep -> best -> plan -> emulator over loopback -> executed
-    re-simulation -> report; every output is there and agrees with the others."""
+    """make demo on a two-set subset of Table 1: sweep -> choice by the executed lining (--executable 5: both
+    sets) -> a run of sections at the chosen increment planned -> emulator over loopback -> planned and
+    executed run simulated -> report; summary.json holds chosen, planned and executed, and the executed
+    lining is within 5 % (mean) and 0.03 (nstd) of the planned one."""
     from shotsim_cli import demo
 
     (tmp_path / "grid.toml").write_text(DEMO_GRID)
@@ -341,17 +343,84 @@ def test_demo_end_to_end(tmp_path, monkeypatch, cache):
     assert rc == 0, err_s.getvalue()
     d = tmp_path / "demo"
     best = json.loads((d / "best.json").read_text())
-    assert best["params"]["speed"] == 0.4                       # v 0.5 misses the 5 +- 0.5 cm band (3.9 cm)
+    s = json.loads((d / "summary.json").read_text())
+    ex = best["executable"]
+    assert ex["candidates"] == 2 and ex["meets_goal"]
+    # chosen: the params and the increment of the executed-aware choice
+    assert s["chosen"]["increment_m"] == ex["increment_m"] == best["lining"]["increment_m"]
+    assert {k: s["chosen"][k] for k in best["params"]} == best["params"]
+    run = s["run"]
+    assert run["sections"] * run["increment_m"] >= demo.RUN_MIN_M - 1e-9
     plan = json.loads((d / "plan" / "plan.json").read_text())
-    assert plan["params"]["speed"] == 0.4 and plan["search"]["joint_moves"] == 0
+    assert len(plan["sections"]) == run["sections"] and plan["params"]["speed"] == best["params"]["speed"]
+    assert plan["sections"][0]["y0"] == pytest.approx(run["y0_first_m"])
+    for side in ("planned", "executed"):
+        assert set(s[side]) >= {"projection_time_s", "section", "lining"}
+        assert set(s[side]["section"]) >= {"mean_cm", "nstd", "coverage"}
+        assert set(s[side]["lining"]) >= {"mean_cm", "std_cm", "nstd", "max_cm", "coverage", "increment_m",
+                                          "advance_m_per_min"}
+    p, e = s["planned"]["lining"], s["executed"]["lining"]
+    assert abs(e["mean_cm"] / p["mean_cm"] - 1.0) < 0.05 and abs(e["nstd"] - p["nstd"]) < 0.03     # the must-show
+    # the planned run's middle period as `simulate --sections` reports it
+    sec = json.loads((d / "simulate" / "sections" / "metrics.json").read_text())
+    assert sec["lining"]["nstd"] == pytest.approx(p["nstd"], abs=0.005)   # (its window: the middle of the bounds)
     from robot_link.emulator import read_log
     log = read_log(str(d / "executed.csv"))
-    assert len(log["t_s"]) > len(plan["targets"]) and (log["spray"]).any()
-    ex = json.loads((d / "simulate" / "executed" / "metrics.json").read_text())
-    planned = json.loads((d / "simulate" / "metrics.json").read_text())
-    assert abs(planned["sections"]["3/3"]["mean_cm"] - best["sections"]["3/3"]["mean_cm"]) < 1e-3
-    assert ex["executed"]["projection_time_s"] > planned["projection_time_s"]      # slower at corners
+    assert log["spray"].any() and s["emulator"]["executed"] == s["emulator"]["points"] == len(plan["targets"])
     html = (d / "report.html").read_text()
-    assert "As executed on the robot emulator" in html and html.count("data:image/png;base64,") >= 7
-    for label in ("dataset", "best set", "plan", "executed log", "simulation", "report"):
+    assert "planned and executed run side by side" in html and "Executed-aware choice" in html
+    assert "lining nstd against advance rate" in html and html.count("data:image/png;base64,") >= 8
+    for label in ("dataset", "chosen set", "plan", "executed log", "simulation", "summary", "report"):
         assert label in out_s.getvalue()
+
+
+@pytest.mark.parametrize("dy, width, n", [(0.4, 1.45, 7), (1.2, 1.45, 5), (1.45, 1.45, 3), (0.3, 0.44, 8)])
+def test_demo_run_geometry(dy, width, n):
+    """The demo's run: at least 2.4 m of tunnel (N increments) and a steady middle period (every section whose
+    layer reaches the middle window is in the run), centred on the chosen set's y0."""
+    from shotsim_cli.demo import RUN_MIN_M, run_geometry
+
+    run = run_geometry(dy, width, 0.3)
+    assert run["sections"] == n and n * dy >= RUN_MIN_M - 1e-9
+    k = math.ceil((width / 2 + dy / 2) / dy - 1e-9)             # sections on either side reaching the window
+    assert n >= 2 * k + 1
+    assert run["y0_first_m"] - (n - 1) / 2 * dy == pytest.approx(0.3) and run["centre_m"] == 0.3
+
+
+def test_demo_summary_structure_and_numbers(coarse_scene, tmp_path):
+    """The fast path of the demo's summary.json (the slow end-to-end test runs the rest): from a run's
+    planned and executed layers and the executed log, `planned` and `executed` with projection_time_s, section
+    (the "3/3" metrics of the run's layer) and lining (the middle period), and their difference. Analytic
+    layers: 5 cm everywhere above ground planned, 10 cm executed; the log sprays 6 of its 10 s."""
+    from robot_link.emulator import LOG_COLUMNS
+    from shotsim.model import GROUND_TOL_M
+    from shotsim_cli.demo import make_summary, run_geometry
+
+    sc = coarse_scene
+    above = sc.face_centroids[:, 2] > sc.ground_z + GROUND_TOL_M
+    h = np.where(above, 0.05, 0.0).astype(np.float32)
+    sim = tmp_path / "simulate"
+    for sub, layer in (("sections", h), ("executed", 2 * h)):
+        (sim / sub).mkdir(parents=True)
+        np.save(sim / sub / "heightmap.npy", layer)
+    (sim / "metrics.json").write_text(json.dumps({"projection_time_s": 100.0}))
+    log = tmp_path / "executed.csv"
+    rows = [",".join(LOG_COLUMNS)] + [f"{t:.2f},0" + ",0" * 12 + f",{int(t < 6)}" for t in np.arange(0, 10.01, 0.5)]
+    log.write_text("\n".join(rows) + "\n")
+    run = run_geometry(0.4, 0.6, 0.0)
+    chosen = {"params": {"path": "straight", "speed": 0.3, "y0": 0.0}, "run_id": "r1", "executable": {"goal": "g"}}
+    s = make_summary(sc, chosen, run, str(sim), str(log))
+    assert s["chosen"]["increment_m"] == 0.4 and s["chosen"]["speed"] == 0.3 and s["run"] == run
+    p, e = s["planned"], s["executed"]
+    for side in (p, e):
+        assert set(side) == {"projection_time_s", "section", "lining"}
+        assert set(side["section"]) == {"mean_cm", "std_cm", "nstd", "max_cm", "coverage"}
+        assert set(side["lining"]) == {"mean_cm", "std_cm", "nstd", "max_cm", "coverage", "increment_m",
+                                       "advance_m_per_min"}
+    assert p["projection_time_s"] == pytest.approx(run["sections"] * 100.0) and e["projection_time_s"] == pytest.approx(6.0)
+    assert p["lining"]["mean_cm"] == pytest.approx(5.0, rel=1e-5) and e["lining"]["mean_cm"] == pytest.approx(10.0, rel=1e-5)
+    assert p["lining"]["nstd"] < 1e-5 and p["lining"]["coverage"] == pytest.approx(1.0)
+    assert p["section"]["mean_cm"] == pytest.approx(5.0, rel=1e-5)
+    assert p["lining"]["advance_m_per_min"] == pytest.approx(run["sections"] * 0.4 / (run["sections"] * 100.0) * 60)
+    assert s["difference"]["lining_mean_rel"] == pytest.approx(1.0, rel=1e-5)
+    assert abs(s["difference"]["lining_nstd"]) < 1e-5

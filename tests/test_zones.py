@@ -132,3 +132,24 @@ def test_executed_equals_planned_for_a_slow_path(coarse_scene):
     assert abs(slow["nstd"] - planned["nstd"]) < 1e-4
     lim = out["limited"][0]
     assert lim["projection_time_s"] > 1.05 * planned["projection_time_s"] and lim["mean_cm"] > 1.03 * planned["mean_cm"]
+
+
+def test_jump_check_is_against_the_last_point_sent():
+    """A linear point waits for its successor (its corner needs it); the controller's jump check of the next
+    point is still against the point before it, not against the corner path's last vertex."""
+    from robot_link.emulator import Emulator
+
+    plan = _plan(0.1)
+    lin = np.flatnonzero(plan.linear & (plan.section == 0))
+    jumps = np.max(np.abs(np.diff(plan.joints[: lin[-1] + 1], axis=0)), axis=1)
+    em = Emulator(port=0, plan=plan, max_jump_rad=float(jumps.max()) * 1.001)   # just above the largest step
+    try:
+        with em.cond:
+            em.start_job("00000001", plan.n)
+        for i in range(int(lin[-1]) + 1):
+            p = (i, plan.joints[i], bool(plan.linear[i]), 0.5, 0.1, bool(plan.spray[i]), int(plan.section[i]), None)
+            ok, code, text = em.commit([p])
+            assert ok, text
+        assert em.path.pending is not None and em.ex.n_targets == lin[-1]       # the last one waits
+    finally:
+        em.endpoint.close()
