@@ -1,8 +1,9 @@
 """A virtual robot controller speaking the native protocol or Simple Message, as server or client.
 
 It buffers points (at most `capacity` not yet executed), acknowledges them, executes them in time with the
-robot's joint speed and acceleration limits (robot_link.motion; linear moves follow the straight TCP line
-through robot_link.cartesian, joint moves interpolate joints), reports progress and logs the executed
+robot's joint speed and acceleration limits and the points' corner zones (robot_link.motion; linear moves
+follow the straight TCP line and the corner paths of robot_link.zones, joint moves interpolate joints;
+robot_link.offline runs the same motion in virtual time without a link), reports progress and logs the executed
 trajectory. A batch is committed only when complete and within limits, so after a dropped connection the
 sender resumes from the last acknowledged point and no point is skipped or repeated.
 
