@@ -92,7 +92,7 @@ def run_sets(sim: Simulator, trajs, ids, out_dir: str, *, prov: dict, batch_size
     elif isinstance(lining, dict):
         lining = lining_mod.LiningSetup.from_dict(lining)
     per = max(1, -(-max(batch_size, n_dev) // n_dev))
-    columns = (lining_mod.LiningColumns(sim, lining, n_devices=n_dev, batch=per * n_dev) if lining is not False
+    columns = (lining_mod.LiningColumns(sim, lining, n_devices=n_dev) if lining is not False
                else lining_mod.no_columns)
     total_steps = 0
     for ppc, members in sorted(by_points_per_circle(trajs).items()):

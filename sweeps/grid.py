@@ -13,7 +13,8 @@ import tomllib
 
 from shotsim import PATH_TYPES, ParamError, Trajectory
 
-# The report's Table 1 (straight with circles, 1000 sets) and Table 2 (squared zigzag with circles, 1024 sets).
+# The report's Table 1 (straight with circles, 1000 sets) and Table 2 (squared zigzag with circles, 1024 sets),
+# and a grid for the lining goal.
 PRESETS = {
     "table1": {"path": "straight-circles", "fixed": {"dt": 0.2, "points_per_circle": 16},
                "vary": {"speed": {"min": 0.05, "max": 0.5, "step": 0.05},
@@ -25,6 +26,15 @@ PRESETS = {
                         "frequency": {"min": 2, "max": 8, "step": 2},
                         "h_dist": {"min": 0.1, "max": 0.4, "step": 0.1},
                         "v_dist": {"min": 0.1, "max": 0.4, "step": 0.1}}},
+    # The lining (docs/lining.md): Table 1's path family with faster passes (up to 1.5 m/s, within the IRB
+    # 6700's TCP speed and safe for a lance) and also half the pump flow, so that wide circle patterns reach
+    # a 5 cm lining with real overlap between sections (at Table 1's speeds they need an increment of their
+    # whole width); 200 sets.
+    "lining": {"path": "straight-circles", "fixed": {"dt": 0.2, "points_per_circle": 16},
+               "vary": {"speed": {"min": 0.5, "max": 1.5, "step": 0.25},
+                        "radius": {"min": 0.1, "max": 0.5, "step": 0.1},
+                        "frequency": {"min": 2, "max": 8, "step": 2},
+                        "flow_high": [2.0, 4.0]}},
 }
 
 _FIELDS = {f.name for f in dataclasses.fields(Trajectory)} - {"path"}

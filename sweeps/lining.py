@@ -124,66 +124,68 @@ def _plan(sim, setup: LiningSetup, reach_m: float | None = None):
                        reach_m=setup.reach_m if reach_m is None else reach_m)
 
 
-@functools.partial(jax.jit, static_argnames=("goal", "n_devices"))
-def _columns(plan, h, projection_time_s, *, goal: tuple, n_devices: int):
-    """The lining columns of a batch: h (B, nf) m sorted order, projection_time_s (B,) s; B a multiple of
-    n_devices. Returns dict of (B,): the chosen increment's metrics, advance, in_reach."""
+CHUNK_SETS = 32          # sets per lining call (the sets are the minor axis: 32 already fill it on a CPU)
+
+
+@functools.partial(jax.jit, static_argnames=("goal",))
+def _columns(plan, h, projection_time_s, *, goal: tuple):
+    """The lining columns of a chunk of sets: h (B, nf) m sorted order, projection_time_s (B,) s. Returns
+    dict of (B,): the chosen increment's metrics, advance, in_reach."""
     from shotsim.lining import advance_m_per_min, choose_increment, lining_metrics
 
     target, tol, cov = goal
-
-    def body(plan, h, t):
-        lin = lining_metrics(plan, h)
-        best = choose_increment(lin, target_mean_cm=target, tol_cm=tol, min_coverage=cov)
-        out = {"lining_" + k: best[k] for k in ("mean_cm", "std_cm", "nstd", "max_cm", "coverage")}
-        out.update(increment_m=best["increment_m"], advance_m_per_min=advance_m_per_min(best["increment_m"], t),
-                   in_reach=lin["in_reach"])
-        return out
-
-    mesh = jax.sharding.Mesh(np.array(jax.devices()[:n_devices]), ("d",))
-    P = jax.sharding.PartitionSpec
-    return jax.shard_map(body, mesh=mesh, in_specs=(P(), P("d"), P("d")), out_specs=P("d"),
-                         check_vma=False)(plan, h, projection_time_s)
+    lin = lining_metrics(plan, h)
+    best = choose_increment(lin, target_mean_cm=target, tol_cm=tol, min_coverage=cov)
+    out = {"lining_" + k: best[k] for k in ("mean_cm", "std_cm", "nstd", "max_cm", "coverage")}
+    out.update(increment_m=best["increment_m"], advance_m_per_min=advance_m_per_min(best["increment_m"], projection_time_s),
+               in_reach=lin["in_reach"])
+    return out
 
 
 class LiningColumns:
     """The lining columns of batches on one Simulator for one LiningSetup (the plan built once).
 
     Call with h (B, nf) m sorted face order (numpy), projection_time_s (B,) s and the §6 section bounds
-    y_lo, y_hi (B,) m (for the rare set beyond the reach): dict LINING_COLUMNS -> (B,) float64."""
+    y_lo, y_hi (B,) m (for the rare set beyond the reach): dict LINING_COLUMNS -> (B,) float64. The sets go
+    in chunks of CHUNK_SETS (one compilation; the last chunk padded with empty layers), the chunks
+    round-robin over the devices (asynchronous dispatch: the devices work at once; on a CPU this is 2-3x
+    faster than one shard_map over forced host devices)."""
 
-    def __init__(self, sim, setup: LiningSetup, *, n_devices: int | None = None, batch: int = 0):
+    def __init__(self, sim, setup: LiningSetup, *, n_devices: int | None = None, chunk: int = CHUNK_SETS):
         self.sim, self.setup = sim, setup
-        self.n_dev = n_devices or jax.local_device_count()
+        self.devices = jax.local_devices()[:n_devices or jax.local_device_count()]
         self.plan = _plan(sim, setup)
-        self.batch = batch                # pad every call to at least this many sets (one compilation)
+        self.chunk = int(chunk)
         self.goal = (setup.target_mean_cm, float(setup.tol_cm), setup.min_coverage)
 
     def _run(self, plan, h, t):
-        B = h.shape[0]
-        n = max(self.batch, B)
-        n = -(-n // self.n_dev) * self.n_dev
-        hp = np.zeros((n, h.shape[1]), np.float32)
-        hp[:B] = h
-        tp = np.ones(n, np.float32)
-        tp[:B] = t
-        out = _columns(plan, hp, tp, goal=self.goal, n_devices=self.n_dev)
-        return {k: np.asarray(v)[:B] for k, v in out.items()}
+        B, C = h.shape[0], self.chunk
+        plans = [jax.device_put(plan, d) for d in self.devices]
+        pending = []
+        for k, a in enumerate(range(0, B, C)):
+            hp = np.zeros((C, h.shape[1]), np.float32)
+            tp = np.ones(C, np.float32)
+            n = min(C, B - a)
+            hp[:n], tp[:n] = h[a:a + n], t[a:a + n]
+            d = k % len(self.devices)
+            pending.append((n, _columns(plans[d], jax.device_put(hp, self.devices[d]),
+                                        jax.device_put(tp, self.devices[d]), goal=self.goal)))
+        return {key: np.concatenate([np.asarray(o[key])[:n] for n, o in pending]) for key in pending[0][1]}
 
     def __call__(self, h, projection_time_s, y_lo=None, y_hi=None) -> dict:
         from shotsim.lining import lining_reach
 
         h = np.asarray(h, np.float32)
-        out = self._run(self.plan, h, np.asarray(projection_time_s, np.float32))
+        t = np.asarray(projection_time_s, np.float32)
+        out = self._run(self.plan, h, t)
         far = ~out.pop("in_reach")
         if far.any() and y_lo is not None:
             lo, hi = np.asarray(y_lo)[far], np.asarray(y_hi)[far]
             ok = np.isfinite(lo) & np.isfinite(hi)
             if ok.any():
                 idx = np.flatnonzero(far)[ok]
-                reach = lining_reach(lo[ok], hi[ok], self.setup.centre_m)
-                again = self._run(_plan(self.sim, self.setup, reach), h[idx],
-                                  np.asarray(projection_time_s, np.float32)[idx])
+                again = self._run(_plan(self.sim, self.setup, lining_reach(lo[ok], hi[ok], self.setup.centre_m)),
+                                  h[idx], t[idx])
                 again.pop("in_reach")
                 for k in again:
                     out[k][idx] = again[k]

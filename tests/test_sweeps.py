@@ -197,6 +197,8 @@ def test_grid_definitions():
     d = grid.load("table1")
     assert d["vary"]["speed"] == [0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5]
     assert d["vary"]["frequency"] == list(range(1, 11))
+    lin = grid.trajectories(grid.load("lining"))                 # faster and thinner passes for the lining
+    assert len(lin) == 200 and max(t.speed for t in lin) == 1.5 and {t.flow_high for t in lin} == {2.0, 4.0}
     for bad, words in [({"path": "straight", "vary": {"speed": {"min": 0.5, "max": 0.1, "step": 0.1}}}, "min"),
                        ({"path": "straight", "vary": {"speed": {"min": 0.1, "max": 0.5, "step": 0}}}, "step"),
                        ({"path": "straight", "vary": {"sped": [0.1]}}, "unknown"),
