@@ -121,6 +121,8 @@ def make_box(path: str, overrides: dict | None = None, *, increment: tuple | Non
     for name, (lo, hi) in box.items():
         if not (np.isfinite(lo) and np.isfinite(hi)) or not lo < hi:
             raise GradError(f"empty box for {name}: [{lo:g}, {hi:g}] (need lo < hi)")
+    if INCREMENT in box and not box[INCREMENT][0] > 0:
+        raise GradError(f"--box increment={box[INCREMENT][0]:g}:{box[INCREMENT][1]:g}: the increment must be > 0 m")
     return tuple((n, lo, hi) for n, (lo, hi) in box.items())
 
 

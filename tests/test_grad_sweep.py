@@ -194,6 +194,9 @@ def test_cli_grad_end_to_end_and_bad_input(coarse_mesh, work):
                          (["--box", "speed=0.5:0.5"], "empty box for speed"),
                          (["--box", "speed=0.5"], "expected NAME=LO:HI"),
                          (["--box", "colour=1:2"], "not a continuous trajectory parameter"),
+                         (["--box", "increment=0:0.5"], "the increment must be > 0 m"),
+                         (["--box", "increment=0.2:1.99"], "the increment box's top 1.991 m is wider than the mesh allows"),
+                         (["--objective", "section", "--box", "increment=0.2:0.5"], "only with --objective lining"),
                          (["--from", work], "no sweep dataset"),
                          (["--from", work / "nope"], "no such directory")):
         rc, so, se = call(base + args + ["--out", bad])
