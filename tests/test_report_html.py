@@ -16,6 +16,7 @@ import pytest
 from results import analysis
 from results.report import build_report
 from test_results import write_crafted
+from test_view import _chromium
 
 GOAL = analysis.Goal(target_mean_cm=2.0, tol_cm=0.6, min_coverage=0.8, part="3/3")
 CHECK = """<script>
@@ -79,14 +80,6 @@ def test_report_is_self_contained(report):
     assert "sweep.json records no mesh" not in text                 # no best zigzag set, so no heightmap asked
 
 
-def _chromium():
-    path = shutil.which("chromium") or shutil.which("chromium-browser")
-    if not path:
-        pytest.skip("chromium is not installed (Debian: apt-get install -y chromium; .ci/run installs it when "
-                    "it runs as root with apt-get)")
-    return path
-
-
 def _run_chromium(exe, tmp, *args):
     cmd = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--no-first-run",
            f"--user-data-dir={tmp / 'profile'}", "--virtual-time-budget=10000", *args]
@@ -131,22 +124,10 @@ def test_chromium_draws_the_reports_3d_view(report, tmp_path):
 
     from PIL import Image
 
-    from test_view import CHECK as VIEW_CHECK, _viridis_level
+    from test_view import _viridis_level, check_view_page
 
-    exe = _chromium()
-    page = tmp_path / "view-check.html"
-    page.write_text(report["html"].replace("</body>", VIEW_CHECK + "</body>", 1))
-    cmd = [exe, "--headless", "--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader",
-           "--enable-unsafe-swiftshader", "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}",
-           "--window-size=1000,700", "--virtual-time-budget=3000", "--host-resolver-rules=MAP * ~NOTFOUND",
-           "--dump-dom", page.as_uri()]
-    dom = subprocess.run(cmd, capture_output=True, text=True, timeout=180).stdout
-    m = re.search(r'<pre id="check">(.*?)</pre>', dom, re.S)
-    assert m, f"the check script did not report (chromium output {len(dom)} chars)"
-    rep = json.loads(html.unescape(m.group(1)))
-    assert rep["errors"] == [] and rep["canvases"] and all(c[2] and c[0] > 100 for c in rep["canvases"])
-    assert [u for u in rep["fetched"] if not u.startswith(("data:", "blob:"))] == []
-    img = np.asarray(Image.open(io.BytesIO(base64.b64decode(rep["png"].split(",", 1)[1]))).convert("RGB"))
+    png = check_view_page(report["html"], tmp_path, timeout=180)
+    img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
     plot = img[60:, :640].reshape(-1, 3).astype(float)
     assert plot.std() > 30 and len(np.unique(plot, axis=0)) > 500
     level, lit = _viridis_level(plot)

@@ -168,24 +168,31 @@ def _chromium():
     return path
 
 
-def test_view_renders_non_blank_in_headless_chromium(result, tmp_path):
-    from PIL import Image
-
+def check_view_page(page_html: str, tmp_path, *, timeout: float = 120):
+    """Load page_html (a page holding plotly views) with CHECK appended in headless Chromium (software GL, every
+    host unresolvable), assert no JS error, drawn WebGL canvases and nothing fetched; returns the rendered
+    plot as PNG bytes."""
     exe = _chromium()
-    view.write_view(result["dir"], tmp_path / "v.html", max_faces=5000)      # small: quick in software GL
     page = tmp_path / "check.html"
-    page.write_text((tmp_path / "v.html").read_text().replace("</body>", CHECK + "</body>", 1))
+    page.write_text(page_html.replace("</body>", CHECK + "</body>", 1))
     cmd = [exe, "--headless", "--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader",
            "--enable-unsafe-swiftshader", "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}",
            "--window-size=1000,700", "--virtual-time-budget=3000", "--host-resolver-rules=MAP * ~NOTFOUND",
            "--dump-dom", page.as_uri()]
-    dom = subprocess.run(cmd, capture_output=True, text=True, timeout=120).stdout
+    dom = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout).stdout
     m = re.search(r'<pre id="check">(.*?)</pre>', dom, re.S)
     assert m, f"the check script did not report (chromium output {len(dom)} chars)"
     rep = json.loads(html.unescape(m.group(1)))
     assert rep["errors"] == [] and rep["canvases"] and all(c[2] and c[0] > 100 for c in rep["canvases"])
     assert [u for u in rep["fetched"] if not u.startswith(("data:", "blob:"))] == []     # no network, no file
-    png = base64.b64decode(rep["png"].split(",", 1)[1])
+    return base64.b64decode(rep["png"].split(",", 1)[1])
+
+
+def test_view_renders_non_blank_in_headless_chromium(result, tmp_path):
+    from PIL import Image
+
+    view.write_view(result["dir"], tmp_path / "v.html", max_faces=5000)      # small: quick in software GL
+    png = check_view_page((tmp_path / "v.html").read_text(), tmp_path)
     (tmp_path / "render.png").write_bytes(png)
     img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
     assert img.shape == (600, 800, 3)
