@@ -90,7 +90,7 @@ def planned_log(tcp, axis, *, speed: float, dt: float = 0.01):
 @functools.partial(jax.jit, static_argnames=("lay",))
 def _deposit_metrics(dev, tcp, axis, vol, *, lay):
     h = deposit(dev, lay, tcp, normalize(axis), vol)
-    return h, section_metrics(h, dev.face_y, dev.face_z, lay.ground_z)
+    return h, section_metrics(h, dev.face_y, dev.face_z, dev.ground_z)
 
 
 def deposit_steps(sim, steps: ExecutedSteps):

@@ -28,10 +28,15 @@ def dot(a, b):
 
 def chart_lookup(dev, lay, theta, y):
     """Bilinear chart sample at theta (...,) rad, y (...,) m -> (r (...,) m, normal_in (..., 3) unit,
-    valid (...,) in [0, 1]). Coordinates outside the chart clamp to its edge (valid tells)."""
-    n_t, n_y = lay.chart_shape
-    ft = jnp.clip((theta - lay.chart_theta0) / lay.chart_dtheta, 0.0, n_t - 1.001)
-    fy = jnp.clip((y - lay.chart_y0) / lay.chart_dy, 0.0, n_y - 1.001)
+    valid (...,) in [0, 1]). Coordinates outside the chart clamp to its edge (valid tells). The grid's
+    origin and steps are dev's (traced); lay gives the static theta count; the real y count is
+    dev.chart_n_y (the chart's y axis is padded to a size class)."""
+    n_t = lay.chart_shape[0]
+    n_y = dev.chart_n_y
+    ut = (theta - dev.chart_theta0) / dev.chart_dtheta
+    uy = (y - dev.chart_y0) / dev.chart_dy
+    ft = jnp.clip(ut, 0.0, n_t - 1.001)
+    fy = jnp.clip(uy, 0.0, n_y - 1.001)
     i0 = jnp.floor(ft).astype(jnp.int32)
     j0 = jnp.floor(fy).astype(jnp.int32)
     wt = ft - i0
@@ -46,10 +51,13 @@ def chart_lookup(dev, lay, theta, y):
             wt_, wy_ = wt, wy
         return (1 - wt_) * ((1 - wy_) * a00 + wy_ * a01) + wt_ * ((1 - wy_) * a10 + wy_ * a11)
 
-    inside = ((theta - lay.chart_theta0) / lay.chart_dtheta >= -1e-3) & \
-             ((theta - lay.chart_theta0) / lay.chart_dtheta <= n_t - 1 + 1e-3) & \
-             ((y - lay.chart_y0) / lay.chart_dy >= -1e-3) & ((y - lay.chart_y0) / lay.chart_dy <= n_y - 1 + 1e-3)
+    inside = (ut >= -1e-3) & (ut <= n_t - 1 + 1e-3) & (uy >= -1e-3) & (uy <= n_y - 1 + 1e-3)
     return bil(dev.chart_r), normalize(bil(dev.chart_normal_in)), bil(dev.chart_valid) * inside
+
+
+def chart_thetas(dev, lay):
+    """(n_theta,) float32 chart theta grid, rad."""
+    return dev.chart_theta0 + dev.chart_dtheta * jnp.arange(lay.chart_shape[0], dtype=jnp.float32)
 
 
 def wall_point(dev, r, theta, y):

@@ -142,7 +142,7 @@ def objective(dev, traj, spec: SimSpec, ospec: ObjectiveSpec, *, chunk: int | No
     h, n_real, _, _ = simulate_phases(dev, traj, spec, chunk=chunk, smooth_cm=ospec.thickness_smooth_cm,
                                       smooth_end=True)
     y_lo, y_hi = section_window(traj, path=spec.path, footprint_m=ospec.footprint_m)
-    st = soft_stats(h, dev.face_y, dev.face_z, spec.lay.ground_z, y_lo, y_hi, ospec)
+    st = soft_stats(h, dev.face_y, dev.face_z, dev.ground_z, y_lo, y_hi, ospec)
     J = objective_value(st, ospec)
     aux = {k: jnp.mean(v) for k, v in st.items()}
     aux.update(objective=jnp.mean(J), nstd_max=jnp.max(st["nstd"]), steps=n_real)
@@ -186,5 +186,5 @@ def phase_metrics(dev, trajs, spec: SimSpec):
     phases: dict name -> (B, K). Phase 0 is each set's own phase, so [:, 0] equals its single-phase metrics."""
     def one(t):
         h, _, _, _ = simulate_phases(dev, t, spec)
-        return jax.vmap(lambda hk: section_metrics(hk, dev.face_y, dev.face_z, spec.lay.ground_z))(h)
+        return jax.vmap(lambda hk: section_metrics(hk, dev.face_y, dev.face_z, dev.ground_z))(h)
     return jax.vmap(one)(trajs)

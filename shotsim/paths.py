@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from shotsim.geometry import chart_coords, chart_lookup, dot, normalize, safe_norm, wall_point
+from shotsim.geometry import chart_coords, chart_lookup, chart_thetas, dot, normalize, safe_norm, wall_point
 from shotsim.model import UNDERLYING_SPACING_M
 
 
@@ -44,8 +44,7 @@ def cross_section(dev, lay, y0, z_start_abs):
 
     Returns theta_grid (n_t,), s_grid (n_t,) cumulative arc length (m), s_start, s_end (the arc length
     at the start/end points where the wall is at height z_start_abs on the +x / -x side)."""
-    n_t = lay.chart_shape[0]
-    theta = lay.chart_theta0 + lay.chart_dtheta * jnp.arange(n_t, dtype=jnp.float32)
+    theta = chart_thetas(dev, lay)
     r, _, ok = chart_lookup(dev, lay, theta, jnp.full(theta.shape, y0))
     ok = ok > 0.999
     q = wall_point(dev, r, theta, jnp.full(theta.shape, y0))
@@ -53,8 +52,7 @@ def cross_section(dev, lay, y0, z_start_abs):
     seg = jnp.where(ok[1:] & ok[:-1], safe_norm(q[1:] - q[:-1]), 0.0)
     s = jnp.concatenate([jnp.zeros(1, q.dtype), jnp.cumsum(seg)])
     z = jnp.where(ok, q[:, 2], -1e3)
-    split = int(np.clip(np.searchsorted(np.asarray(lay.chart_theta0 + lay.chart_dtheta * np.arange(n_t)),
-                                        np.pi / 2), 1, n_t - 1))
+    split = lay.theta_split
     # +x side: z rises from the seam to the crown; -x side: falls. cummax makes each side monotone.
     z_up = jax.lax.cummax(z[:split])
     th_start = jnp.interp(z_start_abs, z_up, theta[:split])
@@ -82,7 +80,7 @@ def underlying(dev, lay, traj, zigzag: bool):
     the section's arc-length table (cross_section), s_start m arc at the start point, U m unrolled section
     length, h, v m zigzag run and riser (0 and U for a straight path), S m unrolled underlying length:
     ceil(U / v) h + U for a zigzag, U otherwise)."""
-    _, s_tab, s_start, s_end = cross_section(dev, lay, traj.y0, lay.ground_z + traj.z_start)
+    _, s_tab, s_start, s_end = cross_section(dev, lay, traj.y0, dev.ground_z + traj.z_start)
     U = s_end - s_start
     h = traj.h_dist if zigzag else jnp.zeros_like(U)
     v = traj.v_dist if zigzag else U
@@ -108,7 +106,7 @@ def path_vertices(dev, traj, spec, *, smooth_end: bool = False) -> PathVertices:
     the fractional k = S lambda N (the end of the underlying path). Paths without circles end at S anyway."""
     lay, circles, points_per_circle = spec.lay, spec.path.endswith("-circles"), spec.points_per_circle
     s_tab, s_start, U, h, v, S = underlying(dev, lay, traj, spec.path.startswith("zigzag"))
-    theta_tab = lay.chart_theta0 + lay.chart_dtheta * jnp.arange(lay.chart_shape[0], dtype=jnp.float32)
+    theta_tab = chart_thetas(dev, lay)
     k = jnp.arange(spec.n_vertices, dtype=jnp.float32)
     if circles:
         per_m = traj.frequency * points_per_circle

@@ -79,7 +79,7 @@ def trajectory_steps(dev, traj, spec: SimSpec, *, smooth_end: bool = False):
 
 
 def _metrics(dev, lay, h, traj, length, n_real):
-    m = section_metrics(h, dev.face_y, dev.face_z, lay.ground_z)
+    m = section_metrics(h, dev.face_y, dev.face_z, dev.ground_z)
     m["projection_time_s"] = length / traj.speed
     m["steps"] = n_real
     return m

@@ -18,6 +18,7 @@ import pyarrow as pa
 
 from results import analysis
 from shotsim import ParamError, Simulator, Trajectory
+from shotsim.device import to_sorted_order
 from shotsim.metrics import section_metrics
 
 GRID_GOAL = analysis.Goal(target_mean_cm=None, min_coverage=None, metric="nstd", part="3/3")   # least combined nstd
@@ -184,4 +185,4 @@ def run_sections(sim: Simulator, traj: Trajectory, n_sections: int, increment: f
 
 def _to_sorted(sim, h_mesh):
     """Mesh-order values -> the sorted face order of sim's device scene."""
-    return np.asarray(h_mesh)[np.asarray(sim.dev.sorted_to_mesh)]
+    return to_sorted_order(sim.dev, h_mesh)

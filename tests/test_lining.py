@@ -15,6 +15,8 @@ import math
 import numpy as np
 import pytest
 
+from shotsim.device import to_sorted_order
+
 # name: (trajectory overrides, increment Δy m). Δy is a good overlap for each (well inside the layer width).
 SETS = {
     "straight-const": (dict(path="straight", speed=0.2, flow_high=4.0, duty=1.0), 0.30),
@@ -142,7 +144,7 @@ def test_no_overlap_gives_the_section(default_sim, runs):
 def _reference_values(scene, dev, lay, plan, h, d):
     """float64 numpy reference of the periodisation (independent code from the definition in
     docs/lining.md, on the plan's raster grid): (face indices (sorted order), H (m), window weights)."""
-    cen = scene.face_centroids[np.asarray(dev.sorted_to_mesh)]
+    cen = to_sorted_order(dev, scene.face_centroids, fill=-1e9)          # padded faces: below ground
     theta, y, _ = scene.to_chart(cen)
     row_arc = np.asarray(dev.row_arc, np.float64)
     s = np.interp(theta, lay.chart_theta0 + lay.chart_dtheta * np.arange(len(row_arc)), row_arc)

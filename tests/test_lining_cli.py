@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from cli_util import assert_one_error_line, cache, call, coarse_mesh, work  # noqa: F401 (fixtures)
+from shotsim.device import to_sorted_order
 
 SET = ["--path", "straight-circles", "--speed", 0.4, "--radius", 0.2, "--frequency", 3, "--points-per-circle", 8]
 LINING_KEYS = {"increment_m", "mean_cm", "std_cm", "nstd", "max_cm", "coverage", "advance_m_per_min", "meets_goal",
@@ -41,7 +42,7 @@ def test_metrics_json_lining_equals_the_core(work, mesh):
     assert "lining   increment " in stdout
     assert lin["increments"] == pytest.approx(default_increments(m["section_width_m"]).tolist())
     sim = Simulator(load_scene_for(str(mesh))[0])
-    h = np.load(out / "heightmap.npy")[np.asarray(sim.dev.sorted_to_mesh)]
+    h = to_sorted_order(sim.dev, np.load(out / "heightmap.npy"))
     plan = lining_plan(sim.dev, sim.layout, np.array(lin["increments"]), centre_m=0.0,
                        reach_m=lining_reach(m["section_y_lo_m"], m["section_y_hi_m"], 0.0))
     best = choose_increment(lining_metrics(plan, h))
