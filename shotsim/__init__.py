@@ -1,16 +1,25 @@
-"""shotsim core: the spray deposition model as jitted, vmapped JAX kernels (imports only jax and numpy)."""
-from shotsim.model import DEFAULT_MODEL, SprayModel
-from shotsim.params import PATH_TYPES, ParamError, SimSpec, TrajArrays, Trajectory, stack_arrays
-from shotsim.scene import Scene, SceneError, load_scene, save_scene
-from shotsim.device import DeviceScene, Layout, prepare, to_mesh_order
-from shotsim.paths import PathVertices, Steps, path_vertices, resample
-from shotsim.flow import flow_integral, flow_rate, step_volumes
-from shotsim.kernel import deposit, deposit_dense, deposit_steps, face_increments
-from shotsim.metrics import section_metrics, thickness_profile, post_shotcrete_vertices
-from shotsim.simulate import BatchOutput, SimOutput, Simulator, simulate_many, simulate_one
-from shotsim.objective import ObjectiveSpec, objective, phase_metrics, simulate_phases
+"""shotsim core: the spray deposition model as jitted, vmapped JAX kernels (imports only jax and numpy).
+
+The public names below load on first use (module __getattr__), so `import shotsim` (and a command line that
+never simulates) does not import jax; `from shotsim import Simulator` works as before.
+"""
+import importlib
 
 __version__ = "0.1.0"
+
+_EXPORTS = {
+    "shotsim.model": ("DEFAULT_MODEL", "SprayModel"),
+    "shotsim.params": ("PATH_TYPES", "ParamError", "SimSpec", "TrajArrays", "Trajectory", "stack_arrays"),
+    "shotsim.scene": ("Scene", "SceneError", "load_scene", "save_scene"),
+    "shotsim.device": ("DeviceScene", "Layout", "prepare", "to_mesh_order"),
+    "shotsim.paths": ("PathVertices", "Steps", "path_vertices", "resample"),
+    "shotsim.flow": ("flow_integral", "flow_rate", "step_volumes"),
+    "shotsim.kernel": ("deposit", "deposit_dense", "deposit_steps", "face_increments"),
+    "shotsim.metrics": ("section_metrics", "thickness_profile", "post_shotcrete_vertices"),
+    "shotsim.simulate": ("BatchOutput", "SimOutput", "Simulator", "simulate_many", "simulate_one"),
+    "shotsim.objective": ("ObjectiveSpec", "objective", "phase_metrics", "simulate_phases"),
+}
+_WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
 
 __all__ = [
     "DEFAULT_MODEL", "SprayModel", "PATH_TYPES", "ParamError", "SimSpec", "TrajArrays", "Trajectory",
@@ -21,3 +30,16 @@ __all__ = [
     "post_shotcrete_vertices", "BatchOutput", "SimOutput", "Simulator", "simulate_many", "simulate_one",
     "__version__", "ObjectiveSpec", "objective", "phase_metrics", "simulate_phases",
 ]
+
+
+def __getattr__(name):
+    mod = _WHERE.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'shotsim' has no attribute {name!r}")
+    value = getattr(importlib.import_module(mod), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

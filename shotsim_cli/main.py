@@ -156,12 +156,14 @@ def build_parser(argv) -> _Parser:
     return parser
 
 
-def _run(argv) -> int:
+def _run(argv, compile_cache: bool = False) -> int:
     parser = build_parser(argv)
     args = parser.parse_args(argv)
     setup_logging(args.verbose)
     if args.command is None:
         raise UsageError(f"missing command (one of {', '.join(COMMANDS)})", PROG)
+    if compile_cache:
+        enable_compile_cache()
     module = importlib.import_module(f"shotsim_cli.{COMMANDS[args.command][0]}")
     return int(module.run(args) or 0)
 
@@ -192,6 +194,14 @@ def guarded(fn, *a, **kw) -> int:
         return 1
 
 
+def enable_compile_cache() -> None:
+    """JAX's persistent compilation cache under the project cache directory (SHOTSIM_CACHE, or
+    ~/.cache/shotsim: planner.scene_build.cache_dir's rule, not imported here to keep start-up light).
+    Only sets JAX_* environment variables when jax is not loaded yet; SHOTSIM_NO_COMPILE_CACHE=1 opts out."""
+    from shotsim.compile_cache import enable
+    enable(os.environ.get("SHOTSIM_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "shotsim"))
+
+
 def use_all_cores() -> None:
     """Before jax loads: one XLA host device per core (SHOTSIM_HOST_DEVICES overrides), so batches shard
     over the cores of a CPU machine as they do over GPUs; XLA CPU runs one loop on one core. No effect on
@@ -203,10 +213,13 @@ def use_all_cores() -> None:
 
 
 def main(argv=None) -> int:
-    """Entry point of the `shotsim` console script; returns the exit code (in-process callers get it too)."""
+    """Entry point of the `shotsim` console script; returns the exit code (in-process callers get it too).
+    Only the console script (argv None) turns on the persistent compilation cache: an in-process caller's
+    jax configuration is its own."""
+    console = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
     use_all_cores()
-    return guarded(_run, argv)
+    return guarded(_run, argv, console)
 
 
 if __name__ == "__main__":  # pragma: no cover

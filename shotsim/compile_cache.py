@@ -1,0 +1,62 @@
+"""JAX's persistent compilation cache under a project cache directory (stdlib only until jax is loaded).
+
+`enable(cache_root)` points jax at `<cache_root>/xla` so that a second process compiling the same
+computations (same shapes, same static Layout / SimSpec) loads the executables from disk instead of
+running XLA again: a second `shotsim simulate` on the same scene size class skips ~10 s of compilation.
+
+Settings, and why:
+- jax_persistent_cache_min_compile_time_secs = MIN_COMPILE_TIME_S (0.2 s; jax's default is 1 s): the sizing
+  passes (`Simulator.measure`: two small vmapped jits) and the metric jits compile in 0.2-2 s each on a loaded
+  2-core machine; at 1 s some of them would be compiled again in every process. Below 0.2 s are the eager
+  one-op jits (milliseconds each): caching those would only add hundreds of tiny files.
+- jax_persistent_cache_min_entry_size_bytes = -1: no size floor (an executable of a few kB is still worth a
+  disk read; -1 also stops jax from raising the floor for some file systems).
+- jax_compilation_cache_max_size = MAX_SIZE_BYTES (1 GiB): least recently used entries are evicted beyond
+  it, so the directory cannot grow without bound across jax versions and scenes.
+
+Opt-out: SHOTSIM_NO_COMPILE_CACHE=1 (any value but "" and "0"). Settings the user already gave jax through
+its own JAX_* environment variables win over these.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+MIN_COMPILE_TIME_S = 0.2
+MAX_SIZE_BYTES = 1 << 30
+OPT_OUT_ENV = "SHOTSIM_NO_COMPILE_CACHE"
+
+
+def disabled() -> bool:
+    """True when the user opted out (SHOTSIM_NO_COMPILE_CACHE set to anything but "" or "0")."""
+    return os.environ.get(OPT_OUT_ENV, "") not in ("", "0")
+
+
+def settings(cache_root: str) -> dict:
+    """The jax config options enable() sets: {option name: value}."""
+    return {
+        "jax_compilation_cache_dir": os.path.join(os.path.abspath(cache_root), "xla"),
+        "jax_persistent_cache_min_compile_time_secs": MIN_COMPILE_TIME_S,
+        "jax_persistent_cache_min_entry_size_bytes": -1,
+        "jax_compilation_cache_max_size": MAX_SIZE_BYTES,
+    }
+
+
+def enable(cache_root: str) -> str | None:
+    """Turn on the persistent compilation cache in `<cache_root>/xla`; returns that directory, or None when
+    opted out. Before jax is imported this only sets JAX_* environment variables (jax reads them when it
+    loads, and child processes inherit them), so it costs nothing on commands that never load jax; after,
+    it updates jax.config. A JAX_* variable already set by the user is left alone."""
+    if disabled():
+        return None
+    opts = {k: v for k, v in settings(cache_root).items() if k.upper() not in os.environ}
+    path = opts.get("jax_compilation_cache_dir") or os.environ["JAX_COMPILATION_CACHE_DIR"]
+    os.makedirs(path, exist_ok=True)
+    if "jax" in sys.modules:
+        import jax
+        for k, v in opts.items():
+            jax.config.update(k, v)
+    else:
+        for k, v in opts.items():
+            os.environ[k.upper()] = str(v)
+    return path

@@ -1,0 +1,127 @@
+"""Latency: the persistent compilation cache (a second process loads the kernel from disk), size classes
+(a new mesh of the same class reuses the compiled kernel, with its own values) and a jax-free start-up."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from shotsim import compile_cache
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+# One process: enable the cache under argv[1] BEFORE jax loads (as the CLI does), jit the culled kernel on a
+# tiny flat wall and report whether jax's compiler logged a persistent-cache hit for it.
+KERNEL_RUN = r"""
+import json, logging, sys
+from shotsim import compile_cache
+path = compile_cache.enable(sys.argv[1])
+assert "jax" not in sys.modules
+import jax, jax.numpy as jnp
+msgs = []
+class Keep(logging.Handler):
+    def emit(self, record):
+        msgs.append(record.getMessage())
+log = logging.getLogger("jax._src.compiler")
+log.setLevel(logging.DEBUG)
+log.addHandler(Keep())
+from planner.scene_build import build_scene, flat_wall
+from shotsim import deposit, prepare
+dev, lay = prepare(build_scene(flat_wall(width=1.0, height=1.0, x=1.5, face_area_cm2=60.0, z0=0.5),
+                               axis_xz=(0.0, 1.0), ground_z=0.0))
+tcp = jnp.asarray([[1.0, -0.1, 1.0], [1.0, 0.1, 1.0]], jnp.float32)
+axis = jnp.asarray([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]], jnp.float32)
+h = jax.jit(deposit, static_argnums=1)(dev, lay, tcp, axis, jnp.full(2, 2e-4, jnp.float32))
+print(json.dumps({"dir": path, "sum": float(h.sum()), "env": jax.config.jax_compilation_cache_dir,
+                  "hit": any("cache hit for 'jit_deposit'" in m for m in msgs)}))
+"""
+
+
+def _run_kernel(cache_root, **env):
+    e = {k: v for k, v in os.environ.items() if not k.startswith("JAX_") and k != compile_cache.OPT_OUT_ENV}
+    e.update(env, JAX_PLATFORMS="cpu", PYTHONPATH=ROOT)
+    p = subprocess.run([sys.executable, "-c", KERNEL_RUN, str(cache_root)], env=e, capture_output=True, text=True,
+                       timeout=600, cwd=ROOT)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def _files(d):
+    return sorted(os.path.join(r, f) for r, _, fs in os.walk(d) for f in fs)
+
+
+def test_second_process_loads_the_kernel_from_the_cache(tmp_path):
+    first = _run_kernel(tmp_path)
+    xla = str(tmp_path / "xla")
+    assert first["dir"] == xla == first["env"] and not first["hit"] and first["sum"] > 0
+    stored = _files(xla)
+    assert stored, "the first process wrote no cache entry"
+    second = _run_kernel(tmp_path)
+    assert second["hit"], "the second process compiled the kernel again"
+    assert second["sum"] == first["sum"]
+    assert _files(xla) == stored                                        # nothing new compiled and written
+
+
+def test_opt_out(tmp_path, monkeypatch):
+    monkeypatch.setenv(compile_cache.OPT_OUT_ENV, "1")
+    assert compile_cache.disabled() and compile_cache.enable(str(tmp_path)) is None
+    assert not (tmp_path / "xla").exists()
+    monkeypatch.setenv(compile_cache.OPT_OUT_ENV, "0")
+    assert not compile_cache.disabled()
+    s = compile_cache.settings(str(tmp_path))
+    assert s["jax_compilation_cache_dir"] == str(tmp_path / "xla")
+    assert s["jax_persistent_cache_min_compile_time_secs"] == compile_cache.MIN_COMPILE_TIME_S < 1.0
+
+
+def test_opt_out_in_a_process(tmp_path):
+    out = _run_kernel(tmp_path, SHOTSIM_NO_COMPILE_CACHE="1")
+    assert out["dir"] is None and out["env"] is None and not out["hit"]
+    assert not (tmp_path / "xla").exists()
+
+
+def test_start_up_does_not_import_jax(tmp_path):
+    code = ("import sys; from shotsim_cli.main import main; rc = main(['tunnel', '--out', sys.argv[1], '--length', "
+            "'1', '--face-area-cm2', '60']); import shotsim; assert shotsim.__all__; "
+            "print(rc, 'jax' in sys.modules)")
+    p = subprocess.run([sys.executable, "-c", code, str(tmp_path / "t.ply")], capture_output=True, text=True,
+                       timeout=300, cwd=ROOT, env=dict(os.environ, PYTHONPATH=ROOT, SHOTSIM_CACHE=str(tmp_path)))
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert p.stdout.split()[-2:] == ["0", "False"], p.stdout
+
+
+def test_lazy_exports_resolve():
+    import shotsim
+    for name in shotsim.__all__:
+        assert getattr(shotsim, name) is not None
+    with pytest.raises(AttributeError):
+        shotsim.no_such_name  # noqa: B018
+
+
+def test_new_mesh_of_the_same_size_class_compiles_once(coarse_scene):
+    """Two different meshes (relief seed, face size: 10560 and 10340 faces) share a size class: one compile
+    of simulate_one serves both, and each result still equals the float64 reference on its own mesh."""
+    from planner.scene_build import build_scene
+    from planner.tunnel import make_tunnel
+    from shotsim import Simulator, Trajectory, reference
+    from shotsim.simulate import Shapes, simulate_one
+
+    other = build_scene(make_tunnel(length=2.0, face_area_cm2=41.0, seed=4), name="coarse-41")
+    sims = [Simulator(coarse_scene), Simulator(other)]
+    assert coarse_scene.n_faces != other.n_faces and sims[0].layout == sims[1].layout
+    traj = Trajectory(path="straight", speed=0.5, y0=0.1)
+    sh = [s.shapes(traj) for s in sims]
+    shapes = Shapes(max(s.n_vertices for s in sh), max(s.n_steps for s in sh), 0)
+    sizes = []
+    for sim in sims:
+        sizes.append(simulate_one._cache_size())
+        out = sim.run(traj, shapes)
+        v = np.asarray(out.valid)
+        tcp, axis, vol = (np.asarray(a)[v] for a in (out.tcp, out.axis, out.volume))
+        h = np.asarray(sim.to_mesh_order(out.heightmap), np.float64)       # the shared compiled kernel's
+        ref = reference.deposit(sim.scene.vertices, sim.scene.faces, tcp, axis, vol)
+        assert h.shape == (sim.scene.n_faces,) and ref.max() > 0
+        assert np.abs(h - ref).max() <= 1e-4 * ref.max()
+    assert simulate_one._cache_size() == sizes[1]                     # the second mesh: no new compile
+
