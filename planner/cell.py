@@ -1,6 +1,6 @@
 """The robot cell: rail car with the robot on it, two rails, and the nozzle tool. An editable JSON config.
 
-World frame (WRF, SPEC §3): y along the tunnel, z up, x across, floor top z = 0, rail top z = 0.15.
+World frame (WRF, docs/design.md §3): y along the tunnel, z up, x across, floor top z = 0, rail top z = 0.15.
 The car is a box centred on (base_x, car_y) spanning [car_bottom_z, base_z]; the robot base frame sits on its top
 at (base_x, car_y, base_z), turned by base_yaw_deg about z (90: robot x forward = WRF +y, so joint 1 faces
 either side wall with room to spare in its +-170 deg). Rails: boxes rail_width x rail_height on the floor,

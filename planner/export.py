@@ -1,4 +1,4 @@
-"""The execution plan (the report's §3.7, SPEC §8) from planner.plan's sections, and its files: plan.json,
+"""The execution plan (the report's §3.7, docs/design.md §8) from planner.plan's sections, and its files: plan.json,
 joints.csv, Shotcrete.mod (ABB RAPID, planner.rapid) and report.txt; `write_plan` writes them all (and
 path.png when given a picture function, e.g. results.render.render_plan_png).
 

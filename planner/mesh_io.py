@@ -1,4 +1,4 @@
-"""Tunnel mesh input and checks (SPEC §8): PLY/STL/OBJ/OFF through trimesh.
+"""Tunnel mesh input and checks (docs/design.md §8): PLY/STL/OBJ/OFF through trimesh.
 
 `load_mesh` reads a file keeping vertex and face order (trimesh `process=False`; only STL files, or files with
 exactly duplicated vertices, get their vertices merged, which keeps face order), scales it to metres, checks it

@@ -1,4 +1,4 @@
-"""Spray paths on the mesh itself (the report's §3.1–3.3, SPEC §5) by trimesh ray casting.
+"""Spray paths on the mesh itself (the report's §3.1–3.3, docs/design.md §5) by trimesh ray casting.
 
 The same four families as `shotsim.paths` (the JAX surface chart), built on the mesh:
 
@@ -17,7 +17,7 @@ The same four families as `shotsim.paths` (the JAX surface chart), built on the 
   the previous target's x (the first g is `g0`), y = z × x.
 
 Targets are the path vertices (the report's points), not the dt-resampled steps. Several sections sit at
-y0 - s * increment (SPEC §6: the next section along -y).
+y0 - s * increment (docs/design.md §6: the next section along -y).
 """
 from __future__ import annotations
 
@@ -179,7 +179,7 @@ def zigzag_uw(s, U, h, v):
 
 
 def carry_frames(z_axes, g0) -> np.ndarray:
-    """x axes by the closed-form rule x_k = normalize(g - (g.z_k) z_k), g = x_{k-1}, g_0 = g0 (SPEC §5).
+    """x axes by the closed-form rule x_k = normalize(g - (g.z_k) z_k), g = x_{k-1}, g_0 = g0 (docs/design.md §5).
     z_axes (n, 3) unit -> (n, 3) unit. A g parallel to z (degenerate) keeps the previous x re-projected."""
     xs = np.empty_like(z_axes)
     g = np.asarray(g0, float)

@@ -1,4 +1,4 @@
-"""The planner pipeline (the report's §3.3-3.6, SPEC §8), per section: the mesh path (planner.mesh_path) -> §3.5
+"""The planner pipeline (the report's §3.3-3.6, docs/design.md §8), per section: the mesh path (planner.mesh_path) -> §3.5
 wrist rule and §3.4 orientation correction (planner.reach) -> linear-move graph of IK solutions -> search with
 lazy collision checks (planner.search, planner.collision). The result, one `SectionPlan` per section, becomes
 the execution plan and its files (plan.json, joints.csv, Shotcrete.mod, report.txt) in planner.export.

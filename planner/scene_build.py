@@ -1,11 +1,11 @@
-"""Build a `shotsim.scene.Scene` from a mesh: orientation, axis, surface chart by ray casting (SPEC §5, §10).
+"""Build a `shotsim.scene.Scene` from a mesh: orientation, axis, surface chart by ray casting (docs/design.md §5, §10).
 
 The chart follows the conventions in `shotsim/scene.py`: P(theta, y) = (x_a + r cos theta, y, z_a + r sin theta),
 theta in [THETA_SEAM, THETA_SEAM + 2 pi); chart_r is the first hit of the ray from the axis point (x_a, y, z_a)
 in direction (cos theta, 0, sin theta) (trimesh + embree), NaN where the ray hits nothing; chart_normal_in is the
 renormalised mean of the inward vertex normals within `normal_radius` of the hit (fallback: the 3 nearest).
 
-`default_scene()` is the SPEC §10 default tunnel, built once and cached (SHOTSIM_CACHE or ~/.cache/shotsim).
+`default_scene()` is the docs/design.md §10 default tunnel, built once and cached (SHOTSIM_CACHE or ~/.cache/shotsim).
 """
 from __future__ import annotations
 
@@ -222,7 +222,7 @@ def default_mesh_path() -> str:
 
 
 def default_scene() -> Scene:
-    """The SPEC §10 default scene (cached; a corrupt cache file is rebuilt)."""
+    """The docs/design.md §10 default scene (cached; a corrupt cache file is rebuilt)."""
     try:
         return load_scene(default_scene_path())
     except SceneError:

@@ -1,6 +1,6 @@
 """The scene of a mesh file, cached (the CLI, results and the sweeps all load scenes through `load_scene_for`).
 
-Without a mesh file: the SPEC §10 default tunnel (`planner.scene_build.default_scene`, cached there). With one,
+Without a mesh file: the docs/design.md §10 default tunnel (`planner.scene_build.default_scene`, cached there). With one,
 the scene (mesh checks + chart by ray casting) is cached in `cache_dir()` as `mesh-scene-<key>.npz`, key =
 sha256 of the file bytes, units, chart parameters and the builder / scene-format versions, so the second load
 of the same file skips loading and ray casting. A corrupt cache file is rebuilt; an unwritable cache is a warning.

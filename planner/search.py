@@ -1,4 +1,4 @@
-"""Joint-space graph search (the report's §3.6 and Appendix A, SPEC §8).
+"""Joint-space graph search (the report's §3.6 and Appendix A, docs/design.md §8).
 
 Levels are the targets, nodes the IK solutions of each target, and an edge joins node a of target k to node b
 of target k + 1 where a linear move is possible: the Cartesian segment (position lerp + rotation slerp) sampled

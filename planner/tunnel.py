@@ -1,6 +1,6 @@
-"""Synthetic tunnel meshes: standard profiles with seeded rock-like overbreak (SPEC §10).
+"""Synthetic tunnel meshes: standard profiles with seeded rock-like overbreak (docs/design.md §10).
 
-World frame (SPEC §3): y along the tunnel, z up, x across, metres; floor top at z = 0.
+World frame (docs/design.md §3): y along the tunnel, z up, x across, metres; floor top at z = 0.
 
 The wall is a structured grid in (s, y), s = arc length along the profile from the right floor corner
 (x > 0) counter-clockwise over the crown to the left floor corner, each quad split in two triangles. Overbreak

@@ -1,4 +1,4 @@
-"""Analysis of sweep datasets (SPEC §6, the report's §5.1 analysis program): open, filter, rank, choose the
+"""Analysis of sweep datasets (docs/design.md §6, the report's §5.1 analysis program): open, filter, rank, choose the
 set closest to a goal under constraints, compare path types, and recover the chosen set's heightmap.
 
 A dataset is a sweep directory DIR (DIR/sweep.json, DIR/metrics/*.parquet, optionally DIR/heightmaps/, see
@@ -10,7 +10,7 @@ extra columns, e.g. from gradient sweeps, are kept; a column missing from a shar
   (the lining's increment / projection time x 60, sweeps.lining); for older rows it is computed as section
   width / projection time x 60 (`advance_rate_m_per_min`: sections side by side, the increment = the width).
 
-Metric names are the SPEC §11 columns. A goal metric given without suffix (`nstd`, `mean_cm`, ...) is read
+Metric names are the docs/design.md §11 columns. A goal metric given without suffix (`nstd`, `mean_cm`, ...) is read
 for the chosen part: "lining" (the default: the steady-state lining of a run of sections at the row's chosen
 increment, the `lining_*` columns, docs/lining.md), or one section: "3/3" (whole section, unsuffixed
 columns), "2/3" (`_2_3`) or "1/3" (`_1_3`). A dataset without the lining columns (written before them)

@@ -1,7 +1,7 @@
 """The one reader of sweep datasets on disk (the layout sweeps.dataset writes, docs/sweeps.md).
 
 A dataset directory DIR holds sweep.json and one folder of Parquet shards per part:
-- `metrics`: one row per parameter set (run_id, the Trajectory fields, the SPEC §11 metric columns, ...);
+- `metrics`: one row per parameter set (run_id, the Trajectory fields, the docs/design.md §11 metric columns, ...);
 - `grad`: one row per start of a gradient sweep (sweeps.grad);
 - `heightmaps`: run_id and `heightmap_m` (fixed-size list of float32, m, mesh face order) when kept.
 

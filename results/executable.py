@@ -53,7 +53,7 @@ def plan_set(scene, traj, *, robot: str = "irb6700", sections: int = 1, incremen
 
 def execute_plan(sim, traj, plan: dict) -> tuple:
     """Execute a plan.json object in virtual time and deposit it on sim's scene: (h (nf,) sorted face order
-    m, metrics dict: SPEC §11 names, projection_time_s (first to last sprayed log row), speeds, robot_time_s,
+    m, metrics dict: docs/design.md §11 names, projection_time_s (first to last sprayed log row), speeds, robot_time_s,
     joint_fallbacks; the Execution)."""
     from robot_link.joint_plan import plan_from_dict
     from robot_link.offline import execute

@@ -1,6 +1,6 @@
 """File exports of one simulation: per-step table (Parquet), meshes (PLY) and JSON summaries.
 
-Conventions (SPEC §3): world frame y along the tunnel, z up, x across; SI units (m, s, m³). Every writer is
+Conventions (docs/design.md §3): world frame y along the tunnel, z up, x across; SI units (m, s, m³). Every writer is
 atomic (shotsim.atomic: a temporary name in the target directory, then `os.replace`), so a reader never sees
 a half-written file; the target's directory is created if missing.
 
@@ -141,7 +141,7 @@ def thickness_colors(values, vmax=None, cmap: str = DEFAULT_CMAP) -> np.ndarray:
 
 def write_shotcrete_ply(path, vertices_after, faces, heightmap_vertex_m, *, vmax_m=None,
                         cmap: str = DEFAULT_CMAP) -> None:
-    """Write the post-shotcrete mesh (SPEC §4.9) as binary PLY (atomic) with the layer thickness on it.
+    """Write the post-shotcrete mesh (docs/design.md §4.9) as binary PLY (atomic) with the layer thickness on it.
 
     vertices_after: (nv, 3) float, m, vertices already displaced along n_in by the caller.
     faces: (nf, 3) int. heightmap_vertex_m: (nv,) float, m, layer thickness at each vertex.

@@ -1,5 +1,5 @@
 """Deposit as executed: from a robot's executed log (time, TCP, attack axis, spray) to deposition steps and a
-heightmap, with the same kernel, flow and metrics as a planned simulation (SPEC §9, the report's §5.3).
+heightmap, with the same kernel, flow and metrics as a planned simulation (docs/design.md §9, the report's §5.3).
 
 Log convention (robot_link emulator CSV): rows at times t_i; the spray state of row i holds on [t_i, t_{i+1}].
 The pump clock starts at the first sprayed row (tau = t - t_on, as a planned path starts at tau = 0), and
@@ -95,7 +95,7 @@ def _deposit_metrics(dev, tcp, axis, vol, *, lay):
 
 def deposit_steps(sim, steps: ExecutedSteps):
     """Deposit steps on a shotsim.Simulator's scene. Returns (heightmap (nf,) m mesh order, metrics dict of
-    floats: SPEC §11 names plus projection_time_s, steps, mean/min/max TCP speed while spraying)."""
+    floats: docs/design.md §11 names plus projection_time_s, steps, mean/min/max TCP speed while spraying)."""
     h, out = deposit_steps_sorted(sim, steps)
     return np.asarray(sim.to_mesh_order(h), np.float64), out
 

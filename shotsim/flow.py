@@ -1,4 +1,4 @@
-"""Pump flow (SPEC §4.2): a square wave Q(t) = flow_high while ((t + phase) mod period) < duty*period.
+"""Pump flow (docs/design.md §4.2): a square wave Q(t) = flow_high while ((t + phase) mod period) < duty*period.
 
 Volumes come from the exact integral, never from sampling Q, so a step that straddles an on/off edge gets
 exactly its share. flow_high is in L/s; volumes are returned in m^3.

@@ -1,4 +1,4 @@
-"""The lining (SPEC §12): the steady-state layer of an unbounded run of identical sections, each `increment`
+"""The lining (docs/design.md §12): the steady-state layer of an unbounded run of identical sections, each `increment`
 Δy further along -y, and its metrics over one period; the increment that best meets the goal; the same
 metrics over the middle period of an exact multi-section run. jnp (jit, vmap, grad in h and in Δy).
 

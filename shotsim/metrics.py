@@ -1,4 +1,4 @@
-"""Section metrics (SPEC §6), jnp so they vmap over a batch of heightmaps.
+"""Section metrics (docs/design.md §6), jnp so they vmap over a batch of heightmaps.
 
 Section bounds: smallest and largest y of faces that received concrete. Section faces: between the bounds
 and above ground level. Over them (face-count weighting, as the report): mean, population std,
@@ -21,7 +21,7 @@ def section_bounds(h, face_y):
 
 
 def section_metrics(h, face_y, face_z, ground_z):
-    """h (nf,) m with face centroid y, z (nf,) -> flat dict of scalars under SPEC §11 names (the Parquet
+    """h (nf,) m with face centroid y, z (nf,) -> flat dict of scalars under docs/design.md §11 names (the Parquet
     columns): the five metrics per part (cm), section_y_lo_m, section_y_hi_m, section_width_m."""
     y_lo, y_hi = section_bounds(h, face_y)
     mid = 0.5 * (y_lo + y_hi)
@@ -80,7 +80,7 @@ def thickness_profile(scene, h, y_mid, *, band=PROFILE_BAND_M, bin_m=PROFILE_BIN
 
 
 def post_shotcrete_vertices(vertices, faces, vertex_normals_in, h):
-    """Post-shotcrete mesh vertices (SPEC §4.9, numpy): each vertex moves along its inward normal by the
+    """Post-shotcrete mesh vertices (docs/design.md §4.9, numpy): each vertex moves along its inward normal by the
     mean thickness of its faces. vertices (nv, 3) m, faces (nf, 3), h (nf,) m -> (nv, 3) m, and the
     per-vertex thickness (nv,) m."""
     nv = len(vertices)

@@ -1,4 +1,4 @@
-"""Model constants of the spray deposition (SPEC §4) and numerical tolerances, in one place."""
+"""Model constants of the spray deposition (docs/design.md §4) and numerical tolerances, in one place."""
 from __future__ import annotations
 
 import dataclasses

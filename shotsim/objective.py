@@ -1,4 +1,4 @@
-"""The differentiable objective of gradient sweeps (SPEC §7, issue 4), for one parameter set (vmap at the edge).
+"""The differentiable objective of gradient sweeps (docs/design.md §7, issue 4), for one parameter set (vmap at the edge).
 
     J = nstd_w + w_mean ((|mean_w - target| - slack)_+ / target)^2 + w_cov (min_coverage - coverage_w)_+^2
 

@@ -1,5 +1,5 @@
 """The trajectory parameter object: one name per quantity for CLI flags, JSON keys and Parquet columns
-(SPEC §11). `Trajectory` is the host-side record; `TrajArrays` is its traced form (one float array per
+(docs/design.md §11). `Trajectory` is the host-side record; `TrajArrays` is its traced form (one float array per
 continuous parameter, scalar for one set or (B,) for a batch); `SimSpec` is the static half beside it
 (the discrete choices and padded sizes: the MuJoCo MJX Model / Data split)."""
 from __future__ import annotations
@@ -29,7 +29,7 @@ class Trajectory:
     underlying path. points_per_circle: polygon points per circle. h_dist, v_dist: zigzag horizontal run
     (along y) and vertical riser (along the cross-section), m. y0: section position along the tunnel (m).
     z_start: height of the first and last point above ground (m). dt: time step (s). period, duty,
-    flow_high (L/s), phase (s): square-wave pump flow (SPEC §4.2).
+    flow_high (L/s), phase (s): square-wave pump flow (docs/design.md §4.2).
     """
 
     path: str = "straight-circles"

@@ -1,4 +1,4 @@
-"""Path families in the surface chart (SPEC §5), closed-form and differentiable in the continuous
+"""Path families in the surface chart (docs/design.md §5), closed-form and differentiable in the continuous
 parameters, for one parameter set (lift with vmap).
 
 The underlying path lives in unrolled wall coordinates (u, w): u is arc length along the cross-section
@@ -89,7 +89,7 @@ def underlying(dev, lay, traj, zigzag: bool):
 
 
 def _carry_frames(z_axes, g0):
-    """x axes by the closed-form rule x_k = normalize(g - (g.z_k) z_k), g = x_{k-1} (SPEC §5)."""
+    """x axes by the closed-form rule x_k = normalize(g - (g.z_k) z_k), g = x_{k-1} (docs/design.md §5)."""
     def step(g, z):
         x = normalize(g - dot(g, z) * z)
         return x, x
@@ -144,7 +144,7 @@ def path_vertices(dev, traj, spec, *, smooth_end: bool = False) -> PathVertices:
 
 
 class Steps(NamedTuple):
-    """The path resampled at ds = v dt (SPEC §4.1). tcp: (T, 3) m; axis: (T, 3) unit; valid: (T,) bool
+    """The path resampled at ds = v dt (docs/design.md §4.1). tcp: (T, 3) m; axis: (T, 3) unit; valid: (T,) bool
     (step i = 1..T sits at arc length i ds; valid while i ds <= path length)."""
 
     tcp: jax.Array

@@ -1,4 +1,4 @@
-"""NumPy float64 reference of the deposition model (SPEC §4), dense over all faces at every step.
+"""NumPy float64 reference of the deposition model (docs/design.md §4), dense over all faces at every step.
 
 Written for clarity, straight from the equations: used by tests and the kernel benchmark as ground truth.
 No culling, no chart, no JAX.
@@ -80,7 +80,7 @@ def deposit(vertices, faces, tcp, axis, volume, model: SprayModel = DEFAULT_MODE
 
 
 def reference_volume_from_radial(n: int = 200001) -> float:
-    """V_R (m^3) by revolving the radial polynomial (cm) over 0..its root (SPEC §4.5): 21.18 L."""
+    """V_R (m^3) by revolving the radial polynomial (cm) over 0..its root (docs/design.md §4.5): 21.18 L."""
     coeffs = (-0.002663, 0.03354, -0.1008, 18.35)
     roots = np.roots(coeffs)
     x0 = min(r.real for r in roots if abs(r.imag) < 1e-9 and r.real > 0)

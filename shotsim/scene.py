@@ -3,7 +3,7 @@
 A scene file (`.npz`) is everything an accelerator node needs to run the kernels: it is written by
 `planner.scene_build` (trimesh ray casting) and read here with numpy only.
 
-Conventions (SPEC §3, §5):
+Conventions (docs/design.md §3, §5):
 - World frame: y along the tunnel, z up, x across; metres.
 - Chart: the wall is star-shaped from a straight axis parallel to y through (x_a, z_a) = `axis_xz`.
   A wall point is P(theta, y) = (x_a + r cos(theta), y, z_a + r sin(theta)) with

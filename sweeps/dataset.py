@@ -1,4 +1,4 @@
-"""The sweep dataset on disk (SPEC §7): DIR/sweep.json, DIR/metrics/*.parquet, DIR/heightmaps/*.parquet.
+"""The sweep dataset on disk (docs/design.md §7): DIR/sweep.json, DIR/metrics/*.parquet, DIR/heightmaps/*.parquet.
 
 One row per parameter set, with the lining columns (sweeps.lining) since dataset format 2. A shard is written under a temporary name and renamed, heightmaps before
 metrics, so a metrics row always means the set is complete; a killed sweep leaves at most stray temporary

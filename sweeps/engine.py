@@ -1,7 +1,7 @@
 """The local sweep engine: plan batches of similar work, run them sharded over the local devices, write
 each batch as a Parquet shard (sweeps.dataset), skip what DIR already holds.
 
-Batching (SPEC §7): step counts differ ~100x across a grid. The kernel concatenates the steps of all sets
+Batching (docs/design.md §7): step counts differ ~100x across a grid. The kernel concatenates the steps of all sets
 of a batch (`Simulator.run_many`) and loops only over the chunks that hold real steps, so padding costs
 memory, not time. Sets are taken longest first into batches (`shotsim.batching.plan_batches`) capped both
 in set count (`batch_size`, the memory cap: one heightmap per set) and in real steps per device

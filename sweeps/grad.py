@@ -1,4 +1,4 @@
-"""Gradient sweeps (SPEC §7, issues 4 and 12): N starts optimised at once (vmapped) on the differentiable
+"""Gradient sweeps (docs/design.md §7, issues 4 and 12): N starts optimised at once (vmapped) on the differentiable
 objective of `shotsim.objective` (by default the LINING's, `lining_objective`: the trajectory and the section
 increment together; `objective="section"`: one section's), with box constraints by reparametrisation p = lo + (hi - lo) sigmoid(u), an optax
 optimiser (adam, or lbfgs with its zoom line search), then an exact evaluation of every end point by the

@@ -1,4 +1,4 @@
-"""Sweep definitions: the report's Tables 1 and 2, and TOML grids (SPEC §7, §11).
+"""Sweep definitions: the report's Tables 1 and 2, and TOML grids (docs/design.md §7, §11).
 
 A definition is a plain dict, so it can be stored in DIR/sweep.json and compared on resume:
     {"path": "straight-circles", "fixed": {...}, "vary": {"speed": [..], ...}}

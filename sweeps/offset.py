@@ -1,4 +1,4 @@
-"""Sections along the tunnel (SPEC §6 multi-section, report §5.2).
+"""Sections along the tunnel (docs/design.md §6 multi-section, report §5.2).
 
 `offset_search`: the increment Δy of the next section (shifted along -y) minimising the normalised std of
 the combined layer h(y0) + h(y0 - Δy), on a grid of Δy (one batch through the exact kernel), then refined by
@@ -6,7 +6,7 @@ gradient steps on the differentiable combined objective (`shotsim.objective`, so
 nominal footprints) and kept only if its exact evaluation is better.
 
 `run_sections`: a full run of N sections at y0, y0 - Δy, ..., each section's layer added to the previous
-ones; optionally each next section is simulated on the post-shotcrete mesh of the layers so far (SPEC
+ones; optionally each next section is simulated on the post-shotcrete mesh of the layers so far (docs/design.md
 §4.9; the scene is rebuilt from the moved vertices by `planner.scene_build.build_scene`).
 """
 from __future__ import annotations

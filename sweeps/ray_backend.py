@@ -1,4 +1,4 @@
-"""The Ray backend of the sweep engine (`shotsim sweep grid --backend ray`, SPEC §7; user guide:
+"""The Ray backend of the sweep engine (`shotsim sweep grid --backend ray`, docs/design.md §7; user guide:
 docs/sweeps.md, "The Ray backend").
 
 The driver splits the sets still to do into chunks balanced by step count (`plan_chunks`, with the

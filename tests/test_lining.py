@@ -1,4 +1,4 @@
-"""The lining (shotsim.lining, SPEC §12): the steady state predicted from one section against the middle
+"""The lining (shotsim.lining, docs/design.md §12): the steady state predicted from one section against the middle
 period of exact multi-section runs on the default tunnel, analytic and invariant cases, a float64 reference
 of the periodisation, gradients in the increment and in h, the increment chooser.
 

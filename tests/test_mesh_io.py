@@ -1,4 +1,4 @@
-"""planner.mesh_io: reading, checking and orienting tunnel meshes (SPEC §8)."""
+"""planner.mesh_io: reading, checking and orienting tunnel meshes (docs/design.md §8)."""
 import math
 import re
 import struct

@@ -1,4 +1,4 @@
-"""planner.scene_build: chart by ray casting, orientation, default-scene cache (SPEC §5, §10)."""
+"""planner.scene_build: chart by ray casting, orientation, default-scene cache (docs/design.md §5, §10)."""
 import os
 import time
 

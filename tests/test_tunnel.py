@@ -1,4 +1,4 @@
-"""planner.tunnel: the synthetic tunnel profiles (SPEC §10)."""
+"""planner.tunnel: the synthetic tunnel profiles (docs/design.md §10)."""
 import math
 
 import numpy as np
