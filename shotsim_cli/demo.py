@@ -21,6 +21,7 @@ exit 2 on bad input.
 """
 from __future__ import annotations
 
+import argparse
 import html
 import json
 import math
@@ -63,12 +64,12 @@ def execute_on_emulator(plan_dir: str, log_path: str) -> dict:
     from robot_link.emulator import Emulator
     from robot_link.joint_plan import load_plan
     from robot_link.sender import Sender
-    from shotsim_cli.send_cmd import Bar
+    from shotsim_cli.send_cmd import LinkBar
 
     plan = load_plan(plan_dir)
     print(f"\n$ shotsim send {plan_dir} --role server --port 0  &  shotsim robot emulate --role client "
           f"--plan {plan_dir} --time-scale 0 --log {log_path}", flush=True)
-    bar = Bar(plan.n)
+    bar = LinkBar(argparse.Namespace(), plan.n)          # drawn on a terminal (shotsim_cli.output.bar)
     sender = Sender(plan, role="server", host="127.0.0.1", port=0, progress=bar)
     em = Emulator(role="client", host="127.0.0.1", port=sender.port, plan=plan, time_scale=math.inf)
     t0 = time.monotonic()

@@ -9,10 +9,9 @@ SCAN: a point cloud (PLY, XYZ/TXT/CSV/PTS, LAS/LAZ, E57) or a raw mesh (PLY/STL/
 """
 from __future__ import annotations
 
-import json
 import os
-import sys
 
+from shotsim_cli import output
 from shotsim_cli.args import add_subcommands
 
 UNITS = ("m", "cm", "mm")
@@ -101,7 +100,7 @@ def run_prepare(args) -> int:
     save_mesh(mesh, args.out)
     report["out"] = args.out
     if args.json:
-        sys.stdout.write(json.dumps(report, indent=2, allow_nan=False) + "\n")
+        output.emit_json(report)
     else:
         print(format_report(report))
         print(f"wrote    {args.out} (shotsim simulate --mesh {args.out})")
@@ -119,8 +118,8 @@ def run_check(args) -> int:
     st = face_area_stats(v, f, ground_z=ground)
     warn = uneven_faces_warning(v, f, ground_z=ground, name=os.path.basename(args.mesh))
     if args.json:
-        sys.stdout.write(json.dumps({"mesh": args.mesh, "faces": int(len(f)), "ground_z_m": float(ground),
-                                     "face_area_cm2_above_ground": st, "uneven": warn is not None}, indent=2) + "\n")
+        output.emit_json({"mesh": args.mesh, "faces": int(len(f)), "ground_z_m": float(ground),
+                          "face_area_cm2_above_ground": st, "uneven": warn is not None})
         return 0
     print(f"mesh     {args.mesh}: {_n(len(f))} faces, {_n(len(v))} vertices, checks passed; floor top z = {ground:.3f} m")
     if st["faces"]:

@@ -6,22 +6,21 @@ path.png (results.render.render_plan_png).
                  --tol-cm T --min-coverage C --metric NAME --goal X --part P]) [--robot irb6700|irb1200]
                  [--search dfs-norm|dfs-maxdiff|optimal] [--cost travel|time] [--breaks PENALTY]
                  [--cell FILE.json] [--car-y Y] [--sections N --increment DY] [--min-wrist-z Z]
-                 [--no-collisions] --out DIR
+                 [--no-collisions] [--json] [-q] [--progress] --out DIR
 
 `--params` reads the same files as `shotsim simulate --params` (flat, or a "params" object as in metrics.json
 or `shotsim results best --out-params`). `--from` picks the best row of a sweep dataset for the goal
 (results.analysis.select) and plans on the sweep's mesh unless --mesh is given.
 Pipeline and plan format: docs/planner.md. Bad input (mesh, parameters, cell, nothing reachable, no joint
-path): one `shotsim: error:` line, exit 2.
+path): one `shotsim: error:` line, exit 2. --json: one JSON summary object on stdout (the notes go to
+stderr); a bar over the planning stages on stderr on a terminal or with --progress (shotsim_cli.output).
 """
 from __future__ import annotations
 
-import functools
-import json
 import os
-import sys
 import time
 
+from shotsim_cli import output
 from shotsim_cli.args import add_goal_arguments, add_mesh_arguments, check_out_dir, goal_from_args, positive_int
 
 
@@ -51,8 +50,7 @@ def add_arguments(p) -> None:
     p.add_argument("--min-wrist-z", type=float, default=None, metavar="Z",
                    help="§3.5 rule: keep the wrist centre above this WRF height, m (default: off)")
     p.add_argument("--no-collisions", action="store_true", help="skip the collision checks (coal)")
-    p.add_argument("--json", action="store_true", help="print a JSON summary on stdout and nothing else there "
-                   "(the progress lines go to stderr)")
+    output.add_output_arguments(p, what="the summary (out, files, params, targets, search, timings_s)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory (created)")
 
 
@@ -78,7 +76,7 @@ def run(args) -> int:
         raise ValueError("--breaks needs --search optimal (the report's DFS uses linear moves only)")
     check_out_dir(args.out)
     traj, source, sweep_dir = _trajectory(args)
-    say = functools.partial(print, file=sys.stderr) if args.json else print
+    say = output.say_for(args)
 
     import dataclasses
 
@@ -104,12 +102,14 @@ def run(args) -> int:
         scene, info = load_scene_for(args.mesh, args.units, say=say)
     say(f"plan     {traj.describe()} ({source})")
     say(f"robot    {robot.name}, car at y {cell.car_y:.3f} m, {args.sections} section(s), search {args.search}")
-    timings: dict = {}
     t0 = time.perf_counter()
-    sections = plan_sections(scene, traj, robot, cell, sections=args.sections, increment=args.increment,
-                             method=args.search, cost=args.cost, breaks=args.breaks,
-                             collisions=not args.no_collisions, min_wrist_z=args.min_wrist_z, timings=timings)
+    with output.bar(args, None, "plan", "stage") as bar:
+        timings = output.StageTimings(bar)
+        sections = plan_sections(scene, traj, robot, cell, sections=args.sections, increment=args.increment,
+                                 method=args.search, cost=args.cost, breaks=args.breaks,
+                                 collisions=not args.no_collisions, min_wrist_z=args.min_wrist_z, timings=timings)
     t1 = time.perf_counter()
+    timings = dict(timings)
     plan = plan_dict(robot, cell, sections, traj, mesh_info=info, timings=timings)
     title = traj.describe()
     write_plan(args.out, plan, sections, robot, title=title,
@@ -123,11 +123,11 @@ def run(args) -> int:
           f"path time {s['time_s']:.1f} s, search {s['seconds']:.3f} s")
     say("timings  " + ", ".join(f"{k} {v:.2f} s" for k, v in timings.items())
           + f" (planning {t1 - t0:.2f} s)")
-    say(f"outputs  {os.path.abspath(args.out)}: {', '.join(PLAN_FILES)}")
+    output.say_for(args, summary=True)(f"outputs  {os.path.abspath(args.out)}: {', '.join(PLAN_FILES)}")
     if args.json:
-        print(json.dumps({"out": os.path.abspath(args.out), "files": list(PLAN_FILES), "source": source,
+        output.emit_json({"out": os.path.abspath(args.out), "files": list(PLAN_FILES), "source": source,
                           "params": plan["params"], "robot": robot.name, "car_y": cell.car_y,
                           "targets": len(plan["targets"]),
                           "linear": sum(t["motion"] == "linear" for t in plan["targets"]),
-                          "unreachable": n_unreach, "search": s, "timings_s": timings}))
+                          "unreachable": n_unreach, "search": s, "timings_s": timings})
     return 0

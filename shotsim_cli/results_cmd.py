@@ -3,7 +3,11 @@ results.report; docs/results.md).
 
     shotsim results best DIR... [goal flags] [--where EXPR]... [--json] [--out-params FILE.json] [--executable K]
     shotsim results plot DIR... --kind ranked|params3d|heightmap|profile|tradeoff|pareto --out FILE.png [goal flags]
-    shotsim results report DIR... --out report.html [goal flags]
+                 [--json]
+    shotsim results report DIR... --out report.html [goal flags] [--json]
+
+--json (best, plot, report; `results table --format json` for rows): one JSON object on stdout and nothing
+else there (shotsim_cli.output.emit_json), keyed as the dataset's columns and metrics.json.
 
 Goal flags (shotsim_cli.args.add_goal_arguments, the same in `plan --from` and `sweep grad|offset`; defaults =
 the report's example, read for the lining): --target-mean-cm 5 --tol-cm 0.5 --min-coverage 0.9 --metric nstd
@@ -14,10 +18,9 @@ dataset without the lining columns and --part lining (the default): one line say
 """
 from __future__ import annotations
 
-import json
 import os
-import sys
 
+from shotsim_cli import output
 from shotsim_cli.args import (add_goal_arguments, add_subcommands, cell, goal_from_args, lining_line, positive_int,
                               section_table)
 from shotsim_cli import table_cmd
@@ -83,7 +86,7 @@ def run_best(args) -> int:
     if args.out_params:
         analysis.write_params(args.out_params, row, goal)
     if args.json:
-        sys.stdout.write(json.dumps(s, indent=2, allow_nan=False) + "\n")
+        output.emit_json(s)
     else:
         print(format_best(s))
         if args.out_params:
@@ -104,7 +107,7 @@ def run_executable(args, goal, table) -> int:
                 "meets_goal", "score")
         doc = {"goal": r["goal"], "meets_goal": r["meets_goal"],
                "candidates": [{k: c[k] for k in keep} for c in r["candidates"]], "skipped": r["skipped"]}
-        sys.stdout.write(json.dumps(doc, indent=2, allow_nan=False, default=float) + "\n")
+        output.emit_json(doc)
         return 0
     print(f"executed {len(r['candidates'])} candidates; ranked by {r['goal']} as executed")
     print("\n".join(executable.table_lines(r)))
@@ -133,6 +136,9 @@ def run_plot(args) -> int:
         kw["axes"] = args.axes.split(",")
     info = plots.plot(args.kind, args.out, table, goal, size_px=args.size, **kw)
     extra = f" for set {info['row']['run_id']}" if "row" in info else ""
+    if args.json:
+        output.emit_json(dict(info, kind=args.kind, out=os.path.abspath(args.out), rows=table.num_rows))
+        return 0
     print(f"plot     {args.kind}{extra} -> {args.out}")
     return 0
 
@@ -143,8 +149,7 @@ def run_report(args) -> int:
     analysis, goal, _ = _load(args)
     r = build_report(args.dirs, args.out, goal, where=where_of(args), top=args.top, title=args.title)
     if args.json:
-        import json
-        print(json.dumps(r, default=str))
+        output.emit_json(r)
         return 0
     print(f"report   {r['n_rows']} sets, {r['n_images']} images, {r['wall_s']:.1f} s -> {args.out}")
     for p, b in r["best"].items():
@@ -161,7 +166,7 @@ def _num(v):
 
 def _add_best(p):
     add_common(p)
-    p.add_argument("--json", action="store_true", help="print the chosen row as JSON (metrics.json shape) only")
+    output.add_json_argument(p, "the chosen row (metrics.json shape)")
     p.add_argument("--out-params", metavar="FILE.json",
                    help="write the chosen set as a params file for shotsim simulate/plan --params")
     p.add_argument("--executable", type=positive_int, default=None, metavar="K",
@@ -184,6 +189,7 @@ def _add_plot(p):
     p.add_argument("--axes", metavar="A,B,C", help="params3d: the three parameters (default: the varied ones)")
     p.add_argument("--constrained", action="store_true",
                    help="ranked, params3d: only the rows meeting the goal's constraints (as Figures 5.2, 5.3)")
+    output.add_json_argument(p, "what was drawn (kind, out, rows and the plot's own summary)")
 
 
 def _add_report(p):
@@ -191,8 +197,7 @@ def _add_report(p):
     p.add_argument("--out", required=True, metavar="FILE.html", help="HTML page to write")
     p.add_argument("--top", type=int, default=20, metavar="N", help="rows per metric table (default %(default)s)")
     p.add_argument("--title", default=None, metavar="TEXT", help="page title")
-    p.add_argument("--json", action="store_true", help="print the summary (rows, images, the chosen and best sets) "
-                   "as JSON only")
+    output.add_json_argument(p, "the summary (rows, images, the chosen and best sets)")
 
 
 SUBCOMMANDS = {

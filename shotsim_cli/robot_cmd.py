@@ -5,12 +5,20 @@ state port, default port + 2) or as client (connecting to `shotsim send --role s
 robot's joint speed and acceleration limits and writes each executed job to --log (CSV: t_s, seq, j1..j6,
 tcp_*, axis_*, spray). `--serve N|forever` serves successive jobs (default 1); then each job has its own CSV,
 FILE-job1.csv, FILE-job2.csv, ...
+
+A bar of the current job's executed points on stderr (shotsim_cli.output.bar: on a terminal, or with
+--progress); --json prints the summary as one JSON object on stdout.
 """
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
+
+from shotsim_cli import output
+
+POLL_S = 0.25                 # the bar is updated this often while the emulator runs
 
 
 def add_arguments(p) -> None:
@@ -38,6 +46,7 @@ def add_arguments(p) -> None:
                    "client: connect to it only when given; -1: none)")
     e.add_argument("--state-period", type=float, default=0.1, metavar="S", help="seconds between two state "
                    "publications (default: %(default)s)")
+    output.add_output_arguments(e, what="the summary (points, jobs, robot_time_s, wall_s, connections, logs)")
 
 
 def parse_serve(text: str) -> int | None:
@@ -72,8 +81,9 @@ def run(args) -> int:
     em = Emulator(protocol=args.protocol, role=args.role, host=args.host, port=args.port, robot=args.robot, plan=plan,
                   faults=faults, time_scale=args.time_scale or math.inf, capacity=args.capacity, serve=serve,
                   state_port=args.state_port, state_period_s=args.state_period,
-                  on_job=(lambda job: _write_job(em, job, args.log, serve)) if args.log else None)
+                  on_job=(lambda job: _write_job(em, job, args.log, serve, args.quiet)) if args.log else None)
     where = f"listening on {args.host}:{em.port}" if args.role == "server" else f"connecting to {args.host}:{args.port}"
+    # the port line goes to stderr always (a caller of --port 0 reads the port from it), even under -q
     print(f"emulate  {em.lim.name} ({args.protocol}), {where}", file=sys.stderr, flush=True)
     if em.state_port is not None:
         print(f"state    JOINT_POSITION + ROBOT_STATUS every {args.state_period:g} s, "
@@ -81,23 +91,49 @@ def run(args) -> int:
     t0 = time.monotonic()
     em.start()
     try:
-        finished = em.wait(args.timeout)
+        finished = _wait(em, args)
     finally:
         em.stop()
         if args.log and em.ex.rows and (not em.jobs or em.jobs[-1].number != em.job):
-            _write_job(em, None, args.log, serve)                 # the unfinished job, as far as it went
+            _write_job(em, None, args.log, serve, args.quiet)     # the unfinished job, as far as it went
     points = sum(j.points for j in em.jobs)
-    print(f"executed {points} points in {len(em.jobs)} job(s), {sum(j.rows[-1][0] for j in em.jobs if j.rows):.2f} s "
-          f"robot time ({time.monotonic() - t0:.1f} s wall), {em.sessions} connections, {em.faults.drops} injected "
-          f"drops, {em.refused} refused" + ("" if finished else ", timed out"))
+    robot_s, wall = sum(j.rows[-1][0] for j in em.jobs if j.rows), time.monotonic() - t0
+    output.say_for(args, summary=True)(
+        f"executed {points} points in {len(em.jobs)} job(s), {robot_s:.2f} s robot time ({wall:.1f} s wall), "
+        f"{em.sessions} connections, {em.faults.drops} injected drops, {em.refused} refused"
+        + ("" if finished else ", timed out"))
+    if args.json:
+        logs = [os.path.abspath(_log_path(args.log, j.number, serve)) for j in em.jobs] if args.log else []
+        output.emit_json({"points": points, "jobs": [{"job": j.number, "plan_id": j.plan_id, "points": j.points,
+                                                      "ended": j.ended} for j in em.jobs],
+                          "robot_time_s": robot_s, "wall_s": round(wall, 3), "connections": em.sessions,
+                          "injected_drops": em.faults.drops, "refused": em.refused, "finished": bool(finished),
+                          "logs": logs})
     return 0 if finished else 1
 
 
-def _write_job(em, job, path: str, serve) -> None:
-    """Log one job (None: the current, unfinished one) to its CSV (robot_link.emulator.job_log_path)."""
+def _wait(em, args) -> bool:
+    """em.wait(args.timeout), with a bar of the current job's executed points (of its known end)."""
+    deadline = time.monotonic() + args.timeout
+    with output.bar(args, None, "emulate", "pt") as bar:
+        while True:
+            if em.wait(max(min(POLL_S, deadline - time.monotonic()), 0.0)):
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            output.set_bar(bar, em.last_executed + 1, em.n_total, postfix=f"job {em.job}")
+
+
+def _log_path(path: str, number: int, serve) -> str:
     from robot_link.emulator import job_log_path
 
-    out = job_log_path(path, job.number if job is not None else em.job, serve)
+    return job_log_path(path, number, serve)
+
+
+def _write_job(em, job, path: str, serve, quiet: bool = False) -> None:
+    """Log one job (None: the current, unfinished one) to its CSV (robot_link.emulator.job_log_path)."""
+    out = _log_path(path, job.number if job is not None else em.job, serve)
     rows = em.write_log(out, job)
-    print(f"log      {out}: {rows} rows" + ("" if job is not None else " (job not finished)"), file=sys.stderr,
-          flush=True)
+    if not quiet:
+        print(f"log      {out}: {rows} rows" + ("" if job is not None else " (job not finished)"), file=sys.stderr,
+              flush=True)

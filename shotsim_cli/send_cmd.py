@@ -1,8 +1,9 @@
 """`shotsim send PLAN_DIR`: send a plan's joint targets to the robot controller (robot_link.sender).
 
 The PC is the server (the controller connects, as in the report) or the client; the plan is checked against
-the robot's joint limits and the jump bound before anything is sent. Shows a progress bar on stderr
-(points acknowledged / executed) and prints a summary line.
+the robot's joint limits and the jump bound before anything is sent. Shows a progress bar on stderr (points
+executed, acknowledged as its postfix; shotsim_cli.output.bar: on a terminal, or with --progress) and prints a
+summary line (--json: one JSON object on stdout instead).
 """
 from __future__ import annotations
 
@@ -10,6 +11,8 @@ import argparse
 import math
 import sys
 import time
+
+from shotsim_cli import output
 
 
 def add_link_arguments(p, *, peer: str) -> None:
@@ -42,32 +45,22 @@ def add_arguments(p) -> None:
                    "(JOINT_POSITION, ROBOT_STATUS topics; abb_driver: 11002) to follow execution on; with --role "
                    "server the port to listen on for it. Without it the send ends when END_TRAJECTORY is "
                    "acknowledged")
-    p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout (and nothing else there)")
+    output.add_output_arguments(p, what="the summary (plan_id, points, acked, executed, batches, reconnects, wall_s)")
 
 
-class Bar:
-    """A one-line text progress bar on a stream (redrawn in place on a terminal, every 10 % otherwise)."""
+class LinkBar:
+    """The Sender's progress callback (acked, executed, n; -1 = none yet) as a bar of executed points with
+    `acked A/N` as its postfix (shotsim_cli.output.bar: nothing drawn under -q / --json or off a terminal
+    without --progress)."""
 
-    def __init__(self, n: int, stream=None, width: int = 30):
-        self.n, self.stream, self.width = max(n, 1), stream or sys.stderr, width
-        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
-        self.last = -1
+    def __init__(self, args, n: int, desc: str = "send"):
+        self.bar = output.bar(args, n, desc, "pt")
 
     def __call__(self, acked: int, executed: int, n: int) -> None:
-        a, e = acked + 1, executed + 1
-        fill_a, fill_e = round(self.width * a / self.n), round(self.width * e / self.n)
-        bar = "#" * fill_e + "=" * max(fill_a - fill_e, 0) + "." * (self.width - max(fill_a, fill_e))
-        line = f"[{bar}] acked {a}/{n}  executed {e}/{n}"
-        if self.tty:
-            self.stream.write("\r" + line)
-            self.stream.flush()
-        elif (10 * e) // self.n != self.last or a == n and e == n:
-            self.last = (10 * e) // self.n
-            self.stream.write(line + "\n")
+        output.set_bar(self.bar, executed + 1, n, postfix=f"acked {acked + 1}/{n}")
 
-    def end(self):
-        if self.tty:
-            self.stream.write("\n")
+    def end(self) -> None:
+        self.bar.close()
 
 
 def run(args) -> int:
@@ -79,14 +72,15 @@ def run(args) -> int:
     if args.state_port is not None and not 0 <= args.state_port <= 65535:
         raise ValueError(f"--state-port must be 0..65535, got {args.state_port}")
     plan = load_plan(args.plan_dir)
-    bar = Bar(plan.n)
+    bar = LinkBar(args, plan.n)
     sender = Sender(plan, protocol=args.protocol, role=args.role, host=args.host, port=args.port, batch=args.batch,
                     timeout_s=args.timeout, wait_executed=not args.no_wait, progress=bar,
                     max_jump_rad=math.radians(args.max_jump_deg), state_port=args.state_port)
     where = f"listening on {args.host}:{sender.port}" if args.role == "server" else f"connecting to {args.host}:{args.port}"
     if sender.state_port is not None:
         where += f", state port {sender.state_port}"
-    print(f"send     {plan.n} points of plan {plan.plan_id} ({args.protocol}), {where}", file=sys.stderr)
+    if not args.quiet:
+        print(f"send     {plan.n} points of plan {plan.plan_id} ({args.protocol}), {where}", file=sys.stderr)
     t0 = time.monotonic()
     try:
         s = sender.run()
@@ -96,10 +90,9 @@ def run(args) -> int:
     executed = f"{s.executed + 1} executed" if observed else "execution not followed (no --state-port)"
     wall = time.monotonic() - t0
     if args.json:
-        import json
-        print(json.dumps({"plan_id": plan.plan_id, "protocol": args.protocol, "points": s.points,
+        output.emit_json({"plan_id": plan.plan_id, "protocol": args.protocol, "points": s.points,
                           "acked": s.acked + 1, "executed": s.executed + 1 if observed else None,
-                          "batches": s.batches, "reconnects": s.reconnects, "wall_s": round(wall, 3)}))
+                          "batches": s.batches, "reconnects": s.reconnects, "wall_s": round(wall, 3)})
         return 0
     print(f"sent {s.acked + 1}/{s.points} points acknowledged, {executed}, {s.batches} batches, "
           f"{s.reconnects} reconnects, {wall:.1f} s")

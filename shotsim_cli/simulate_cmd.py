@@ -2,7 +2,9 @@
 
 Trajectory flags and `--params`: shotsim_cli.params (defaults < --params FILE.json < flags). Scene: the default
 tunnel, or --mesh FILE charted once and cached (planner.scene_cache). `--sections`, `--phase-samples` and
-`--executed` add runs beside the planned one (shotsim_cli.simulate_runs).
+`--executed` add runs beside the planned one (shotsim_cli.simulate_runs); a bar over these runs (the planned
+one, the phases, the sections, the executed log) on stderr on a terminal or with --progress
+(shotsim_cli.output.bar); -q prints the table only, --json metrics.json only.
 
 Outputs in --out DIR (each file written atomically; metrics.json last, so its presence means a complete run):
   metrics.json    params, steps, projection_time_s, section_width_m, section_y_lo_m, section_y_hi_m (the
@@ -20,12 +22,13 @@ Outputs in --out DIR (each file written atomically; metrics.json last, so its pr
 """
 from __future__ import annotations
 
-import json
+import functools
 import math
 import os
 import sys
 import time
 
+from shotsim_cli import output
 from shotsim_cli.args import (add_goal_arguments, add_increment_argument, add_mesh_arguments, cell, check_out_dir,
                               goal_from_args, lining_line, section_table)
 from shotsim_cli.params import add_trajectory_arguments, trajectory_from_args
@@ -176,7 +179,20 @@ def add_arguments(p) -> None:
                    "(phase + k period / K): metrics.json gets phases.nstd, nstd_mean, nstd_max")
     p.add_argument("--executed", metavar="LOG.csv", help="also re-simulate the deposit from an executed robot log "
                    "(shotsim robot emulate --log, or a real robot's) into DIR/executed/, next to the planned result")
+    output.add_quiet_argument(p, "the metric table")
+    output.add_progress_argument(p)
     add_trajectory_arguments(p)
+
+
+def _stages(args) -> list[str]:
+    """The runs of one simulate call, in order: the bar's steps."""
+    return ["planned"] + ["phases"] * (getattr(args, "phase_samples", 1) > 1) + \
+        ["sections"] * (getattr(args, "sections", 1) > 1) + ["executed"] * bool(getattr(args, "executed", None))
+
+
+def _step(bar, stages: list[str], name: str) -> None:
+    """The bar moves to the start of run `name` (the runs before it are done)."""
+    output.set_bar(bar, stages.index(name), postfix=name)
 
 
 def run(args) -> int:
@@ -188,8 +204,8 @@ def run(args) -> int:
     check_out_dir(args.out)
     if getattr(args, "executed", None) and not os.path.isfile(args.executed):
         raise FileNotFoundError(2, "no such executed log", args.executed)
-    say = (lambda s: None) if args.json else print
-    note = (lambda s: print(s, file=sys.stderr)) if args.json else print
+    say = (lambda s: None) if args.json else output.say_for(args)
+    note = output.say_for(args)
 
     from planner.scene_cache import load_scene_for
     from shotsim import Simulator
@@ -197,16 +213,23 @@ def run(args) -> int:
     scene, info = load_scene_for(args.mesh, args.units, say=say)
     sim = Simulator(scene)
     say(f"simulate {traj.describe()}")
-    metrics, wall_s = run_simulation(sim, traj, args.out, mesh_info=info, goal=goal, increment=args.increment)
-    if getattr(args, "phase_samples", 1) > 1:
-        metrics["phases"] = simulate_runs.run_phase_samples(sim, traj, args.phase_samples, args.out)
-    if getattr(args, "sections", 1) > 1:
-        metrics["sections_run"] = simulate_runs.run_sections_cmd(sim, traj, args, note)
-    if getattr(args, "executed", None):
-        simulate_runs.run_executed(sim, traj, args.executed, os.path.join(args.out, "executed"), planned=metrics,
-                                   say=note)
+    stages = _stages(args)
+    with output.bar(args, len(stages), "simulate", "run", postfix=stages[0]) as bar:
+        metrics, wall_s = run_simulation(sim, traj, args.out, mesh_info=info, goal=goal, increment=args.increment)
+        step = functools.partial(_step, bar, stages)
+        if getattr(args, "phase_samples", 1) > 1:
+            step("phases")
+            metrics["phases"] = simulate_runs.run_phase_samples(sim, traj, args.phase_samples, args.out)
+        if getattr(args, "sections", 1) > 1:
+            step("sections")
+            metrics["sections_run"] = simulate_runs.run_sections_cmd(sim, traj, args, note)
+        if getattr(args, "executed", None):
+            step("executed")
+            simulate_runs.run_executed(sim, traj, args.executed, os.path.join(args.out, "executed"),
+                                       planned=metrics, say=note)
+        output.set_bar(bar, len(stages), postfix="done")
     if args.json:
-        sys.stdout.write(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+        output.emit_json(metrics)
         print(f"simulation wall time {wall_s:.2f} s (incl. JIT compile)", file=sys.stderr)
     else:
         print(format_table(metrics))

@@ -2,7 +2,8 @@
 
     shotsim sweep grid (--preset table1|table2|lining | --grid FILE.toml) [--mesh FILE [--units m|cm|mm]] --out DIR
                        [--backend local|ray] [--address ADDR] [--batch N] [--keep-heightmaps]
-                       [--target-mean-cm M --tol-cm T --min-coverage C] [--increment DY] [-q]
+                       [--target-mean-cm M --tol-cm T --min-coverage C] [--increment DY] [-q] [--json]
+                       [--progress]
 
 `sweep` has one sub-subcommand per kind of sweep (SUBCOMMANDS); `grid` runs every set of a grid definition
 (sweeps.grid) with sweeps.engine.run_grid, sharded over the local devices, or in chunks on Ray workers
@@ -16,9 +17,11 @@ Output streams (the error contract holds: a bad-input failure leaves exactly one
           run` (and `sweep    skipping S already computed`), and last the summary line
               sweep done: <computed> computed, <skipped> skipped, <total> sets, <steps> steps in <wall> s
                   (<rate> steps/s) -> DIR/metrics/
-  stderr  the live tqdm bar over sets (real simulated steps/s since the start, ETA; redrawn at most every
-          0.5 s on a terminal, every 30 s into a log file), warnings, errors.
---quiet drops everything but the summary line (and errors).
+  stderr  the live tqdm bar over sets (real simulated steps/s since the start, ETA; shotsim_cli.output.bar:
+          on a terminal, or with --progress into a log file), warnings, errors.
+--quiet drops everything but the summary line (and errors). --json prints one JSON object on stdout instead
+(computed, skipped, total, steps, wall_s, steps_per_s, out, metrics_dir; sweep grad and offset likewise) and
+the human lines on stderr. `sweep grad` draws its bar over the optimiser iterations.
 """
 from __future__ import annotations
 
@@ -30,13 +33,12 @@ import os
 import sys
 import time
 
+from shotsim_cli import output
 from shotsim_cli.args import (add_goal_arguments, add_increment_argument, add_mesh_arguments, add_subcommands,
                               check_out_dir, goal_from_args, positive_int)
 
 BACKENDS = ("local", "ray")
 DEFAULT_BATCH = 128            # = sweeps.engine.BATCH_SIZE (not imported here: the parser must not load jax)
-BAR_MININTERVAL_TTY_S = 0.5
-BAR_MININTERVAL_LOG_S = 30.0   # stderr redirected to a file: one bar line per 30 s at most
 
 
 # ------------------------------------------------------------------------------------------ sweep grid
@@ -59,37 +61,28 @@ def add_grid_arguments(p) -> None:
                    help="also write every heightmap to DIR/heightmaps/ (keyed by run_id)")
     add_goal_arguments(p, title="goal of the lining increment chooser (each row's increment_m)", choose=False)
     add_increment_argument(p)
-    p.add_argument("-q", "--quiet", action="store_true", help="print only the summary line (no notes, no progress bar)")
+    output.add_output_arguments(p)
 
 
 class Progress:
-    """The on_start / on_batch callbacks of engine.run_grid: one count line, then a tqdm bar over sets."""
+    """The on_start / on_batch callbacks of engine.run_grid: one count line, then a bar over sets
+    (shotsim_cli.output.bar: not under -q or --json)."""
 
-    def __init__(self, out_dir: str, *, quiet: bool = False):
+    def __init__(self, out_dir: str, args):
         self.out_dir = out_dir
-        self.quiet = quiet
+        self.args = args
+        self.note = output.say_for(args)
         self.bar = None
         self.steps = 0
         self.t0 = None
-
-    def note(self, line: str) -> None:
-        if not self.quiet:
-            print(line, flush=True)
 
     def on_start(self, total: int, skipped: int, todo: int) -> None:
         self.note(f"sweep    {total} sets: {skipped} already in {self.out_dir}, {todo} to run")
         if skipped:
             self.note(f"sweep    skipping {skipped} already computed")
         self.t0 = time.perf_counter()
-        if self.quiet or not todo:
-            return
-        from tqdm import tqdm
-
-        err = sys.stderr
-        tty = bool(getattr(err, "isatty", lambda: False)())
-        self.bar = tqdm(total=todo, desc="sweep", unit="set", file=err, dynamic_ncols=tty, ascii=not tty,
-                        mininterval=BAR_MININTERVAL_TTY_S if tty else BAR_MININTERVAL_LOG_S, smoothing=0.3,
-                        postfix="compiling")
+        if todo:
+            self.bar = output.bar(self.args, todo, "sweep", "set", smoothing=0.3, postfix="compiling")
 
     def on_batch(self, n_sets: int, n_steps: int, wall_s: float) -> None:
         self.steps += int(n_steps)
@@ -146,7 +139,7 @@ def run_grid_cmd(args) -> int:
     from sweeps.grid import load
 
     defn = load(args.preset, args.grid)            # GridError: before any heavy work
-    progress = Progress(args.out, quiet=args.quiet)
+    progress = Progress(args.out, args)
     progress.note(_describe_grid(defn, args.preset or os.path.basename(args.grid)))
 
     from planner.scene_cache import load_scene_for
@@ -172,8 +165,13 @@ def run_grid_cmd(args) -> int:
         raise
     progress.close()
     rate = s.steps / s.wall_s if s.wall_s > 0 else 0.0
-    print(f"sweep done: {s.computed} computed, {s.skipped} skipped, {s.total} sets, {s.steps} steps in "
-          f"{s.wall_s:.1f} s ({rate:,.0f} steps/s) -> {os.path.join(args.out, 'metrics', '')}")
+    output.say_for(args, summary=True)(
+        f"sweep done: {s.computed} computed, {s.skipped} skipped, {s.total} sets, {s.steps} steps in "
+        f"{s.wall_s:.1f} s ({rate:,.0f} steps/s) -> {os.path.join(args.out, 'metrics', '')}")
+    if args.json:
+        output.emit_json({"computed": s.computed, "skipped": s.skipped, "total": s.total, "steps": s.steps,
+                          "wall_s": s.wall_s, "steps_per_s": rate, "out": os.path.abspath(args.out),
+                          "metrics_dir": os.path.abspath(os.path.join(args.out, "metrics"))})
     return 0
 
 
@@ -204,7 +202,7 @@ def add_grad_arguments(p) -> None:
     p.add_argument("--backend", choices=BACKENDS, default="local",
                    help="where the final exact evaluations run (the optimisation runs here)")
     p.add_argument("--address", metavar="ADDR", help="an existing Ray cluster (--backend ray)")
-    p.add_argument("-q", "--quiet", action="store_true", help="print only the summary line")
+    output.add_output_arguments(p)
 
 
 def run_grad_cmd(args) -> int:
@@ -226,7 +224,7 @@ def run_grad_cmd(args) -> int:
     box = grad.make_box(args.path, overrides)                    # GradError: an empty box, a bad name
     if args.from_dir is not None and not os.path.isdir(args.from_dir):
         raise grad.GradError(f"--from {args.from_dir}: no such directory")
-    say = (lambda s: None) if args.quiet else (lambda s: print(s, flush=True))
+    say = output.say_for(args)
     from planner.scene_cache import load_scene_for
     from shotsim import Simulator, Trajectory
     from shotsim.objective import ObjectiveSpec
@@ -258,10 +256,10 @@ def run_grad_cmd(args) -> int:
     sim = Simulator(scene)
     runner = _ray_runner(sim, args.address) if args.backend == "ray" else None
     record = {"mesh": mesh_info, "backend": args.backend, "from": args.from_dir}
-    on_iter = None if args.quiet else (lambda it, J: print(f"iter     {it + 1:3d}/{args.steps}: objective best "
-                                                          f"{J.min():.4f}, mean {J.mean():.4f}", flush=True))
-    with runner if runner is not None else contextlib.nullcontext():
-        s = grad.run_grad(sim, cfg, starts, args.out, sweep_record=record, runner=runner, on_iter=on_iter, say=say)
+    with output.bar(args, args.steps, "grad", "iter") as bar, \
+            runner if runner is not None else contextlib.nullcontext():
+        s = grad.run_grad(sim, cfg, starts, args.out, sweep_record=record, runner=runner, say=say,
+                          on_iter=functools.partial(_grad_iter, bar, say, args.steps))
     if s.best is not None:
         b = s.best
         desc = ", ".join(f"{n} {b[n]:.4g}" for n in cfg.traj_names)
@@ -273,9 +271,22 @@ def run_grad_cmd(args) -> int:
             best = f"best nstd {b['nstd']:.4f} (mean {b['mean_cm']:.2f} cm, coverage {b['coverage']:.3f}; {desc})"
     else:
         best = "no end point meets the constraints"
-    print(f"grad done: {s.optimised} optimised, {s.evaluated} evaluated, {s.starts} starts, {s.simulations} "
-          f"simulations in {s.wall_s:.1f} s; {best} -> {os.path.join(args.out, '')}")
+    output.say_for(args, summary=True)(
+        f"grad done: {s.optimised} optimised, {s.evaluated} evaluated, {s.starts} starts, {s.simulations} "
+        f"simulations in {s.wall_s:.1f} s; {best} -> {os.path.join(args.out, '')}")
+    if args.json:
+        output.emit_json({"starts": s.starts, "optimised": s.optimised, "evaluated": s.evaluated,
+                          "simulations": s.simulations, "wall_s": s.wall_s, "objective": cfg.objective,
+                          "best": s.best, "out": os.path.abspath(args.out)})
     return 0
+
+
+def _grad_iter(bar, say, steps: int, it: int, J) -> None:
+    """run_grad's on_iter: the bar over iterations, and (without a bar) one line per iteration."""
+    if isinstance(bar, output.NoBar):
+        say(f"iter     {it + 1:3d}/{steps}: objective best {J.min():.4f}, mean {J.mean():.4f}")
+    else:
+        output.set_bar(bar, it + 1, postfix=f"best {J.min():.4f}")
 
 
 # ------------------------------------------------------------------------------------------ sweep offset
@@ -291,7 +302,8 @@ def add_offset_arguments(p) -> None:
     add_goal_arguments(p, title="goal for --from a sweep dataset")
     add_mesh_arguments(p)
     p.add_argument("--out", metavar="DIR", help="also write DIR/offset.json")
-    p.add_argument("-q", "--quiet", action="store_true", help="print only the result line")
+    output.add_json_argument(p, "the result (params, single, grid, best, lining)")
+    output.add_quiet_argument(p, "the result line")
     add_trajectory_arguments(p)
 
 
@@ -329,7 +341,7 @@ def run_offset_cmd(args) -> int:
     if args.out:
         check_out_dir(args.out)
     traj = _offset_trajectory(args)
-    say = (lambda s: None) if args.quiet else (lambda s: print(s, flush=True))
+    say = output.say_for(args)
     from planner.scene_cache import load_scene_for
     from shotsim import Simulator
     from sweeps.offset import offset_search
@@ -340,24 +352,25 @@ def run_offset_cmd(args) -> int:
     sim = Simulator(scene)
     say(f"offset   {traj.describe()}; {n} increments {incs[0]:g}..{incs[-1]:g} m")
     r = offset_search(sim, traj, incs)
-    if not args.quiet:
-        print(f"{'':12}{'two sections':^28}{'lining (steady state)':^39}")
-        print(f"{'increment_m':>12}{'nstd':>9}{'mean_cm':>9}{'coverage':>10}{'nstd':>9}{'mean_cm':>9}{'coverage':>10}"
-              f"{'m/min':>11}")
-        for (d, nstd, mean, cov), lin in zip(r["grid"], r["lining"]):
-            print(f"{d:12.3f}{nstd:9.4f}{mean:9.3f}{cov:10.3f}{lin['lining_nstd']:9.4f}{lin['lining_mean_cm']:9.3f}"
-                  f"{lin['lining_coverage']:10.3f}{lin['advance_m_per_min']:11.3f}")
+    say(f"{'':12}{'two sections':^28}{'lining (steady state)':^39}")
+    say(f"{'increment_m':>12}{'nstd':>9}{'mean_cm':>9}{'coverage':>10}{'nstd':>9}{'mean_cm':>9}{'coverage':>10}"
+        f"{'m/min':>11}")
+    for (d, nstd, mean, cov), lin in zip(r["grid"], r["lining"]):
+        say(f"{d:12.3f}{nstd:9.4f}{mean:9.3f}{cov:10.3f}{lin['lining_nstd']:9.4f}{lin['lining_mean_cm']:9.3f}"
+            f"{lin['lining_coverage']:10.3f}{lin['advance_m_per_min']:11.3f}")
+    doc = {"params": traj.to_dict(), **r}
     if args.out:
         import json
 
         from shotsim.atomic import write_text
 
-        doc = {"params": traj.to_dict(), **r}
         write_text(os.path.join(args.out, "offset.json"), json.dumps(doc, indent=2), makedirs=True)
     b = r["best"]
-    print(f"offset done: increment {b['increment']:.4f} m ({b['source']}), combined nstd {b['nstd']:.4f} "
+    output.say_for(args, summary=True)(f"offset done: increment {b['increment']:.4f} m ({b['source']}), combined nstd {b['nstd']:.4f} "
           f"(one section {r['single']['nstd']:.4f}), mean {b['mean_cm']:.2f} cm, coverage {b['coverage']:.3f}; "
           f"lining there nstd {b['lining']['lining_nstd']:.4f}, mean {b['lining']['lining_mean_cm']:.2f} cm")
+    if args.json:
+        output.emit_json(dict(doc, out=os.path.abspath(os.path.join(args.out, "offset.json")) if args.out else None))
     return 0
 
 

@@ -1,7 +1,10 @@
-"""`shotsim tunnel`: write a synthetic tunnel mesh (planner.tunnel.make_tunnel, docs/design.md §10)."""
+"""`shotsim tunnel`: write a synthetic tunnel mesh (planner.tunnel.make_tunnel, docs/design.md §10);
+--json: what was written as one JSON object on stdout."""
 from __future__ import annotations
 
 import os
+
+from shotsim_cli import output
 
 
 def add_arguments(p) -> None:
@@ -16,6 +19,7 @@ def add_arguments(p) -> None:
     p.add_argument("--face-area-cm2", type=float, default=9.0, metavar="A",
                    help="target wall triangle area, cm² (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="overbreak relief seed (default: %(default)s)")
+    output.add_json_argument(p, "what was written (out, faces, vertices, face areas, profile, length_m, seed)")
 
 
 def run(args) -> int:
@@ -36,6 +40,12 @@ def run(args) -> int:
     nf, nv = len(mesh.faces), len(mesh.vertices)
     areas = mesh.area_faces
     n_wall = int(mesh.metadata.get("n_wall_faces", nf))
+    if args.json:
+        output.emit_json({"out": os.path.abspath(path), "faces": nf, "vertices": nv,
+                          "face_area_cm2_mean": float(areas.mean() * 1e4),
+                          "wall_face_area_cm2_mean": float(areas[:n_wall].mean() * 1e4), "wall_faces": n_wall,
+                          "profile": args.profile, "length_m": args.length, "seed": args.seed})
+        return 0
     print(f"wrote {path}: {nf} faces, {nv} vertices, mean face area {areas.mean() * 1e4:.2f} cm² "
           f"(wall {areas[:n_wall].mean() * 1e4:.2f} cm²); {args.profile}, {args.length:g} m, seed {args.seed}")
     return 0

@@ -3,11 +3,14 @@ post-shotcrete wall colour-mapped by layer thickness, the section bounds and the
 (plotly.js inlined, no network when it is opened), cropped to the sprayed region and decimated to at most
 --max-faces triangles.
 
-RESULT_DIR: a `shotsim simulate --out` directory, or its `sections/` or `executed/` folder.
+RESULT_DIR: a `shotsim simulate --out` directory, or its `sections/` or `executed/` folder. --json: what was
+written (results.view.write_view's summary) as one JSON object on stdout.
 """
 from __future__ import annotations
 
 import os
+
+from shotsim_cli import output
 
 
 def add_arguments(p) -> None:
@@ -19,6 +22,7 @@ def add_arguments(p) -> None:
                    help="most triangles drawn (default: 60000; more is cropped, then decimated)")
     p.add_argument("--margin-m", type=float, default=None, metavar="M",
                    help="context kept around the sprayed region, m (default: 0.5)")
+    output.add_json_argument(p, "what was written (out, kind, title, faces_total, faces_drawn, bytes, ...)")
 
 
 def run(args) -> int:
@@ -37,6 +41,9 @@ def run(args) -> int:
     if os.path.isdir(out):
         raise IsADirectoryError(21, "is a directory", out)
     info = view.write_view(args.result_dir, out, **kw)
+    if args.json:
+        output.emit_json(dict(info, out=os.path.abspath(out)))
+        return 0
     crop = "" if info["faces_cropped"] == info["faces_total"] else \
         f", cropped to {info['faces_cropped']} around the sprayed region"
     dec = "" if info["faces_drawn"] == info["faces_cropped"] else f", decimated to {info['faces_drawn']}"

@@ -71,6 +71,19 @@ def test_tunnel_obj_and_bad_extension(work):
     assert_one_error_line(rc, err)
 
 
+def test_tunnel_json_summary(work):
+    from planner.mesh_io import load_mesh
+
+    out = work / "j.ply"
+    rc, stdout, err = call(["tunnel", "--out", out, "--length", 1, "--face-area-cm2", 200, "--seed", 2, "--json"])
+    assert rc == 0 and err == "", err
+    s = json.loads(stdout)                                    # stdout is one JSON object
+    mesh = load_mesh(out)
+    assert s["out"] == str(out) and s["faces"] == len(mesh.faces) and s["vertices"] == len(mesh.vertices)
+    assert s["face_area_cm2_mean"] == pytest.approx(mesh.area_faces.mean() * 1e4, rel=1e-6)
+    assert (s["length_m"], s["seed"], s["profile"]) == (1.0, 2, "czech-single-160")
+
+
 # ------------------------------------------------------------------------------------------ simulate
 def test_simulate_writes_every_file(first, coarse):
     import pyarrow.parquet as pq
@@ -164,6 +177,33 @@ def test_second_run_hits_scene_cache_and_json(first, coarse, work, cache, monkey
     first_m = json.loads((first[0] / "metrics.json").read_text())
     assert on_disk == first_m                                 # same inputs, same results
     assert np.array_equal(np.load(work / "run3" / "heightmap.npy"), np.load(first[0] / "heightmap.npy"))
+
+
+def test_simulate_progress_bar_and_quiet(first, coarse, work, monkeypatch):
+    """--progress draws the bar over the runs into a non-terminal stderr; -q (even with --progress) prints the
+    metric table only, no notes and no bar."""
+    monkeypatch.delenv("SHOTSIM_PROGRESS", raising=False)
+    rc, out, err = call(["simulate", "--mesh", coarse[0], *FAST, "--out", work / "run4", "--progress"])
+    assert rc == 0, err
+    assert "simulate: 100%" in err and "1/1" in err and "done" in err
+    rc, out, err = call(["simulate", "--mesh", coarse[0], *FAST, "--out", work / "run5", "-q", "--progress"])
+    assert rc == 0 and err == "", err
+    assert out.splitlines()[0].startswith("section") and "scene" not in out and "simulate " not in out
+    assert json.loads((work / "run5" / "metrics.json").read_text()) == json.loads((first[0] / "metrics.json")
+                                                                                   .read_text())
+
+
+def test_view_json_summary(first, tmp_path):
+    """`shotsim view --json`: one JSON object naming the page it wrote and what it drew."""
+    import trimesh
+
+    page = tmp_path / "v.html"
+    rc, stdout, err = call(["view", first[0], "--out", page, "--json"])
+    assert rc == 0, err
+    s = json.loads(stdout)
+    assert s["out"] == str(page) and s["bytes"] == page.stat().st_size and s["kind"] == "simulate"
+    assert s["faces_total"] == len(trimesh.load(first[0] / "mesh.ply", process=False).faces)
+    assert 0 < s["faces_drawn"] <= s["faces_cropped"] <= s["faces_total"] and s["vmax_cm"] > 0
 
 
 def test_units_mm_converts(first, work):

@@ -105,29 +105,40 @@ def test_send_batch_is_points_per_batch_with_the_old_name_hidden():
     assert rc == 0 and "--points-per-batch N" in out and "--batch" not in out
 
 
-def test_send_json_summary(tmp_path):
-    """`shotsim send --json` against `shotsim robot emulate` (subprocess): stdout is exactly one JSON object
-    whose counts match the plan; --points-per-batch 7 gives ceil(36 / 7) batches."""
+def test_send_and_emulate_json_summaries(tmp_path):
+    """`shotsim send --json` against `shotsim robot emulate --json --log` (subprocess): each stdout is exactly
+    one JSON object whose counts match the plan and the log; --points-per-batch 7 gives ceil(36 / 7) batches;
+    --json draws no bar even with --progress."""
     import json
     import subprocess
     import sys
 
+    from robot_link.emulator import read_log
     from test_link import PLAN_PATH
 
+    log = tmp_path / "log.csv"
     proc = subprocess.Popen([sys.executable, "-m", "shotsim_cli.main", "robot", "emulate", "--port", "0",
-                             "--time-scale", "0", "--timeout", "60"],
+                             "--time-scale", "0", "--timeout", "60", "--log", log, "--json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         port = int(proc.stderr.readline().rsplit(":", 1)[1])
         rc, out, err = call(["send", PLAN_PATH, "--role", "client", "--port", port, "--points-per-batch", 7,
-                             "--json"])
-        proc.communicate(timeout=30)
+                             "--json", "--progress"])
+        em_out, em_err = proc.communicate(timeout=30)
     finally:
         proc.kill() if proc.poll() is None else None
     assert rc == 0, err
     s = json.loads(out)
     assert s["points"] == s["acked"] == s["executed"] == 36 and s["protocol"] == "native"
     assert s["batches"] == 6 and s["reconnects"] == 0
+    assert "acked" not in err and "%|" not in err                     # no bar under --json
+    assert proc.returncode == 0, em_err
+    e = json.loads(em_out)
+    assert e["points"] == 36 and e["finished"] and len(e["jobs"]) == 1 and e["jobs"][0]["points"] == 36
+    assert e["logs"] == [str(log)] and e["refused"] == 0 and e["connections"] == 1
+    a = read_log(str(log))
+    assert e["robot_time_s"] == pytest.approx(float(a["t_s"][-1])) and e["robot_time_s"] > 0
+    assert "executed 36 points" in em_err                             # the summary line, on stderr
 
 
 def test_results_report_json_summary(results_sweep, tmp_path, monkeypatch):

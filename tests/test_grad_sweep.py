@@ -185,8 +185,18 @@ def test_cli_grad_end_to_end_and_bad_input(coarse_mesh, work):
         assert r["n_phases"] == 2 and r["nstd_phase_max"] >= r["nstd_phase_mean"] > 0
     rec = json.loads((out / "sweep.json").read_text())
     assert rec["kind"] == "grad" and rec["identity"]["definition"]["n_phases"] == 2
-    rc, so, se = call(base + ["--out", out, "-q"])                     # resume: nothing left
-    assert rc == 0 and so.startswith("grad done: 0 optimised, 0 evaluated"), so
+    rc, so, se = call(base + ["--out", out, "--json"])                 # resume: nothing left
+    assert rc == 0, se
+    s = json.loads(so)                                                 # --json: stdout is one JSON object
+    assert (s["optimised"], s["evaluated"], s["starts"]) == (0, 0, 2) and "grad done: 0 optimised" in se
+    assert s["objective"] == "lining" and s["out"] == str(out)
+    ok = [r for r in pq.ParquetDataset(str(out / "metrics")).read().to_pylist()      # the goal, by hand
+          if abs(r["lining_mean_cm"] - 2) <= 0.6 and r["lining_coverage"] >= 0.8]
+    if ok:
+        best = min(ok, key=lambda r: r["lining_nstd"])
+        assert s["best"]["run_id"] == best["run_id"] and s["best"]["lining_nstd"] == best["lining_nstd"]
+    else:
+        assert s["best"] is None
 
     bad = work / "bad"
     for args, needle in ((["--target-mean-cm", 0], "target-mean-cm must be > 0"),

@@ -219,10 +219,10 @@ def test_cli_emulate_and_send(tmp_path):
         first = proc.stderr.readline()
         port = int(first.rsplit(":", 1)[1])
         assert "listening on 127.0.0.1:" in first
-        rc, out, err = call(["send", PLAN_PATH, "--role", "client", "--port", port, "--batch", 7])
+        rc, out, err = call(["send", PLAN_PATH, "--role", "client", "--port", port, "--batch", 7, "--progress"])
         assert rc == 0, err
         assert "sent 36/36 points acknowledged, 36 executed" in out
-        assert "acked 36/36  executed 36/36" in err
+        assert "send: 100%" in err and "36/36" in err and "acked 36/36" in err    # the bar (forced: not a tty)
         stdout, _ = proc.communicate(timeout=30)
     finally:
         proc.kill() if proc.poll() is None else None

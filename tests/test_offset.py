@@ -65,10 +65,13 @@ def test_cli_offset_sections_phases(coarse_mesh, work):
     params = work / "const.json"
     params.write_text(json.dumps({**CONST, "y0": 0.5}))
     rc, so, se = call(["sweep", "offset", "--mesh", mesh, "--from", params, "--min", 0.2, "--max", 0.4, "--step", 0.1,
-                       "--out", work / "off", "-q"])
+                       "--out", work / "off", "--json"])
     assert rc == 0, se
-    assert so.startswith("offset done: increment ") and "combined nstd" in so, so
+    assert "offset done: increment " in se and "combined nstd" in se, se
     doc = json.loads((work / "off" / "offset.json").read_text())
+    s = json.loads(so)                                       # --json: stdout is one JSON object, offset.json's
+    assert s["out"] == str(work / "off" / "offset.json") and s["best"] == doc["best"]
+    assert s["grid"] == doc["grid"] and s["params"] == doc["params"]
     assert [g[0] for g in doc["grid"]] == pytest.approx([0.2, 0.3, 0.4])
     inc = doc["best"]["increment"]
 

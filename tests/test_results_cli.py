@@ -142,6 +142,24 @@ def test_plot(real, tmp_path, kind, extra, size):
     assert imread(out).shape[:2] == (size[1], size[0])
 
 
+def test_plot_json_summary(real, tmp_path):
+    """`results plot --json`: stdout is one JSON object; the ranked order starts at the dataset's least 3/3 nstd,
+    the row `results best` chooses without constraints."""
+    import pyarrow.parquet as pq
+
+    out = tmp_path / "ranked.png"
+    rc, stdout, err = call(["results", "plot", real["dir"], "--part", "3/3", "--kind", "ranked", "--out", out, "--json"])
+    assert rc == 0, err
+    s = json.loads(stdout)
+    rows = pq.ParquetDataset(os.path.join(real["dir"], "metrics")).read().to_pylist()
+    assert s["kind"] == "ranked" and s["out"] == str(out) and out.is_file() and s["rows"] == len(rows) == 8
+    assert s["n_ranked"] == 8 and sorted(s["run_ids"]) == sorted(r["run_id"] for r in rows)
+    least = min(rows, key=lambda r: r["nstd"])
+    assert s["run_ids"][0] == least["run_id"]
+    best = best_json(real["dir"], "--part", "3/3", "--target-mean-cm", "none", "--min-coverage", "none")
+    assert best["run_id"] == least["run_id"] and best["sections"]["3/3"]["nstd"] == pytest.approx(least["nstd"])
+
+
 def test_plot_constrained_without_rows(real, tmp_path):
     rc, _, err = call(["results", "plot", real["dir"], "--kind", "ranked", "--constrained", "--part", "3/3",
                        "--out", tmp_path / "r.png"])

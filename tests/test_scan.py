@@ -4,6 +4,7 @@ within 1 cm of the true surface; a raw mesh with uneven faces is re-meshed evenl
 point format; the face-area warning that simulate's scene loading gives."""
 from __future__ import annotations
 
+import json
 import logging
 import math
 
@@ -144,6 +145,9 @@ def test_cli_mesh_prepare_and_check(synthetic, tmp_path):
     assert "outliers dropped" in text and "holes    " in text and "within ±30 %" in text and out.exists()
     rc, text, err = call(["mesh", "check", out])
     assert rc == 0 and "uneven   no" in text
+    rc, text, err = call(["mesh", "check", out, "--json"])          # one JSON object (shotsim_cli.output)
+    s = json.loads(text)
+    assert rc == 0 and s["faces"] == len(trimesh.load(out, process=False).faces) and s["uneven"] is False
     for argv, needle in ((["mesh", "prepare", synthetic["path"], "--out", tmp_path / "a.txt"], "--out must end"),
                          (["mesh", "prepare", tmp_path / "none.las", "--out", out], "no such scan file"),
                          (["mesh", "prepare", synthetic["path"], "--out", out, "--units", "mm"], "only"),

@@ -1,4 +1,4 @@
-"""`shotsim sweep grid`: the dataset it writes (sweep.json, metrics and heightmap shards, SPEC §11 columns),
+"""`shotsim sweep grid`: the dataset it writes (sweep.json, metrics and heightmap shards, docs/design.md §11 columns),
 resume (a rerun skips everything, a lost shard is recomputed alone), DuckDB in place, and the error contract
 (one `shotsim: error:` line, exit 2).
 
@@ -77,9 +77,10 @@ def grid4(work):
 
 @pytest.fixture(scope="module")
 def sweep8(work, mesh, grid8):
-    """The 8-set grid into DIR, two batches of 4: (DIR, argv, stdout, stderr)."""
+    """The 8-set grid into DIR, two batches of 4, the bar forced into the (non-terminal) stderr:
+    (DIR, argv, stdout, stderr)."""
     d = work / "s8"
-    argv = ["sweep", "grid", "--grid", grid8, "--mesh", mesh, "--out", d, "--batch", 4]
+    argv = ["sweep", "grid", "--grid", grid8, "--mesh", mesh, "--out", d, "--batch", 4, "--progress"]
     rc, out, err = call(argv)
     assert rc == 0, err
     return d, argv, out, err
@@ -87,9 +88,11 @@ def sweep8(work, mesh, grid8):
 
 @pytest.fixture(scope="module")
 def sweep4(work, mesh, grid4):
-    """The 4-set grid, one batch of 4, heightmaps kept, quiet: (DIR, argv, stdout, stderr)."""
+    """The 4-set grid, one batch of 4, heightmaps kept, quiet (-q wins over --progress): (DIR, argv, stdout,
+    stderr)."""
     d = work / "s4"
-    argv = ["sweep", "grid", "--grid", grid4, "--mesh", mesh, "--out", d, "--batch", 4, "--keep-heightmaps", "-q"]
+    argv = ["sweep", "grid", "--grid", grid4, "--mesh", mesh, "--out", d, "--batch", 4, "--keep-heightmaps", "-q",
+            "--progress"]
     rc, out, err = call(argv)
     assert rc == 0, err
     return d, argv, out, err
@@ -145,9 +148,22 @@ def test_rerun_skips_every_set(sweep8):
     assert shards(d) == before and metrics_table(d).num_rows == 8
 
 
+def test_rerun_json_summary(sweep8):
+    """--json: stdout is one JSON object (the counts, the dataset's paths); the human lines go to stderr."""
+    d, argv, _, _ = sweep8
+    rc, out, err = call(argv + ["--json"])
+    assert rc == 0, err
+    s = json.loads(out)
+    assert (s["computed"], s["skipped"], s["total"], s["steps"]) == (0, 8, 8, 0)
+    assert s["out"] == os.path.abspath(d) and os.path.isdir(s["metrics_dir"])
+    assert len(shards(d)) == 2 and metrics_table(d).num_rows == s["total"]
+    assert "sweep done: 0 computed, 8 skipped" in err and "%|" not in err     # the summary line, no bar
+
+
+
 def test_keep_heightmaps(sweep4, mesh):
     d, _, out, err = sweep4
-    assert err == "" and len(out.splitlines()) == 1        # --quiet: the summary line only
+    assert err == "" and len(out.splitlines()) == 1        # --quiet: the summary line only, no bar
     assert summary(out)[:3] == (4, 0, 4)
     assert len(shards(d)) == 1 and shards(d, "heightmaps") == shards(d)   # keyed alike, same shard name
     assert json.loads((d / "sweep.json").read_text())["keep_heightmaps"] is True
