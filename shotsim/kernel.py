@@ -1,4 +1,4 @@
-"""The deposition kernel (SPEC §4.3-4.4): per step a fixed-size candidate set of faces around the aim point
+"""The deposition kernel (docs/design.md §4.3-4.8): per step a fixed-size candidate set of faces around the aim point
 (a window over the chart buckets, `Layout.n_slots` faces, not the mesh), gather, compute, scatter-add, in
 chunks of steps so memory stays O(chunk * slots) however long the path is. Float32.
 """

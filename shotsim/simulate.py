@@ -29,7 +29,7 @@ from shotsim.paths import arc_lengths, path_vertices, polygon_at, resample, unde
 class SimOutput(NamedTuple):
     """heightmap: (nf,) m, sorted face order (device.to_mesh_order for mesh order).
     tcp, axis: (T, 3); volume: (T,) m^3 (0 past the end); valid: (T,) bool.
-    metrics: dict of scalars (SPEC §11 names). length: () m. n_steps: () int real steps.
+    metrics: dict of scalars (docs/design.md §11 names). length: () m. n_steps: () int real steps.
     on_wall: () min chart validity of the path vertices (1 = every vertex on the wall)."""
 
     heightmap: jax.Array
@@ -45,7 +45,7 @@ class SimOutput(NamedTuple):
 
 class BatchOutput(NamedTuple):
     """`Simulator.run_many`'s results (numpy), in the order of its trajs: heightmaps (B, nf) m, sorted face
-    order (None when not asked for); metrics dict name -> (B,) (SPEC §11 names, as SimOutput.metrics);
+    order (None when not asked for); metrics dict name -> (B,) (docs/design.md §11 names, as SimOutput.metrics);
     steps (B,) int real steps; on_wall (B,) min chart validity of each path's vertices."""
 
     heightmaps: np.ndarray | None
