@@ -85,3 +85,30 @@ def test_emit_json_makes_values_json_ready():
                       "inf": math.inf, "ok": True, "none": None}, stream=s)
     assert json.loads(s.getvalue()) == {"n": 3, "x": 0.5, "a": [0, 1, 2], "t": [1, None], "inf": None, "ok": True,
                                         "none": None}
+
+
+class FakeEmulator:
+    """What robot_cmd._wait reads of a robot_link.emulator.Emulator: wait(), last_executed, n_total, job."""
+
+    def __init__(self, executed):
+        self.steps, self.job, self.n_total, self.last_executed = list(executed), 1, 5, -1
+
+    def wait(self, timeout):
+        if not self.steps:
+            return True
+        self.last_executed = self.steps.pop(0)
+        return False
+
+
+def test_emulate_bar_follows_the_executed_points(monkeypatch):
+    from shotsim_cli import robot_cmd
+
+    monkeypatch.setattr(robot_cmd, "POLL_S", 0.0)
+    err = io.StringIO()
+    monkeypatch.setattr("sys.stderr", err)
+    assert robot_cmd._wait(FakeEmulator([0, 2, 4]), ns(progress=True, timeout=60.0)) is True
+    assert "emulate: 100%" in err.getvalue() and "5/5" in err.getvalue() and "job 1" in err.getvalue()
+    err.truncate(0)
+    assert robot_cmd._wait(FakeEmulator([0, 2]), ns(quiet=True, progress=True, timeout=60.0)) is True
+    assert err.getvalue() == ""                                               # -q: no bar
+    assert robot_cmd._wait(FakeEmulator([0] * 10**6), ns(quiet=True, timeout=0.05)) is False     # timed out
