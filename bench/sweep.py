@@ -31,6 +31,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", help="scene .npz (default: the built-in default tunnel)")
     ap.add_argument("--preset", default="table1", choices=sorted(grid.PRESETS))
+    ap.add_argument("--grid", help="a grid TOML file instead of the preset (bench/gpu.sh's quick check)")
     ap.add_argument("--sample", type=int, default=12, help="sets timed one at a time")
     ap.add_argument("--batch", type=int, default=engine.BATCH_SIZE)
     ap.add_argument("--keep", help="keep the dataset in this directory (default: a temporary one)")
@@ -45,7 +46,7 @@ def main(argv=None) -> int:
     print(f"device: {describe_devices()}")
     print(f"scene: {scene.name}  faces {scene.n_faces}")
     sim = Simulator(scene)
-    defn = grid.load(args.preset)
+    defn = grid.load(grid_file=args.grid) if args.grid else grid.load(args.preset)
     out = args.keep or tempfile.mkdtemp(prefix="shotsim-bench-")
     batches = []
     t0 = time.perf_counter()

@@ -5,10 +5,10 @@ computations (same shapes, same static Layout / SimSpec) loads the executables f
 running XLA again: a second `shotsim simulate` on the same scene size class skips ~10 s of compilation.
 
 Settings, and why:
-- jax_persistent_cache_min_compile_time_secs = MIN_COMPILE_TIME_S (0.2 s; jax's default is 1 s): the sizing
-  passes (`Simulator.measure`: two small vmapped jits) and the metric jits compile in 0.2-2 s each on a loaded
-  2-core machine; at 1 s some of them would be compiled again in every process. Below 0.2 s are the eager
-  one-op jits (milliseconds each): caching those would only add hundreds of tiny files.
+- jax_persistent_cache_min_compile_time_secs = MIN_COMPILE_TIME_S (0: every compilation; jax's default is
+  1 s): besides the kernel, one `shotsim simulate` compiles ~60 small computations (the sizing passes, the
+  metrics, eager one-op jits) of 20-100 ms each on a loaded 2-core machine, together ~4 s; with jax's default
+  all of those compile again in every process. They add ~50 small files (~1 MB) per scene size class.
 - jax_persistent_cache_min_entry_size_bytes = -1: no size floor (an executable of a few kB is still worth a
   disk read; -1 also stops jax from raising the floor for some file systems).
 - jax_compilation_cache_max_size = MAX_SIZE_BYTES (1 GiB): least recently used entries are evicted beyond
@@ -22,7 +22,7 @@ from __future__ import annotations
 import os
 import sys
 
-MIN_COMPILE_TIME_S = 0.2
+MIN_COMPILE_TIME_S = 0.0
 MAX_SIZE_BYTES = 1 << 30
 OPT_OUT_ENV = "SHOTSIM_NO_COMPILE_CACHE"
 

@@ -37,7 +37,7 @@ FACE_COLUMNS = ("q0x", "q0y", "q0z", "q1x", "q1y", "q1z", "q2x", "q2y", "q2z", "
 FACE_MULTIPLE = 1024        # face count classes: a geometric ladder (ratio 2^(1/8)) rounded to this
 BUCKET_MULTIPLE = 8         # bucket grid rows / columns
 CHART_Y_MULTIPLE = 16       # chart samples along y
-SLOT_MULTIPLE = 8           # candidate slots per window row
+SLOT_MULTIPLE = 4           # candidate slots per window row (default tunnel: 453 exact -> 500 slots)
 PAD_FACE_Z = -1.0e9         # centroid z of a padded face, m: below any ground_z
 SCALARS = ("chart_theta0", "chart_dtheta", "chart_y0", "chart_dy", "chart_n_y", "bucket_s0", "bucket_y0",
            "ground_z")

@@ -72,7 +72,7 @@ def test_opt_out(tmp_path, monkeypatch):
     assert not compile_cache.disabled()
     s = compile_cache.settings(str(tmp_path))
     assert s["jax_compilation_cache_dir"] == str(tmp_path / "xla")
-    assert s["jax_persistent_cache_min_compile_time_secs"] == compile_cache.MIN_COMPILE_TIME_S < 1.0
+    assert s["jax_persistent_cache_min_compile_time_secs"] == compile_cache.MIN_COMPILE_TIME_S < 1.0   # below jax's 1 s default
 
 
 def test_opt_out_in_a_process(tmp_path):
@@ -125,3 +125,45 @@ def test_new_mesh_of_the_same_size_class_compiles_once(coarse_scene):
         assert np.abs(h - ref).max() <= 1e-4 * ref.max()
     assert simulate_one._cache_size() == sizes[1]                     # the second mesh: no new compile
 
+
+
+def _dummy_wheel(folder):
+    """A minimal pure-Python wheel (one module) standing in for the carried dependency wheels (offline)."""
+    import zipfile
+    name = "gpu_bench_probe-1.0-py3-none-any.whl"
+    files = {"gpu_bench_probe.py": "OK = 1\n",
+             "gpu_bench_probe-1.0.dist-info/METADATA": "Metadata-Version: 2.1\nName: gpu-bench-probe\nVersion: 1.0\n",
+             "gpu_bench_probe-1.0.dist-info/WHEEL": "Wheel-Version: 1.0\nGenerator: test\nRoot-Is-Purelib: true\n"
+                                                   "Tag: py3-none-any\n"}
+    files["gpu_bench_probe-1.0.dist-info/RECORD"] = "".join(f"{k},,\n" for k in files) + \
+        "gpu_bench_probe-1.0.dist-info/RECORD,,\n"
+    with zipfile.ZipFile(folder / name, "w") as z:
+        for k, v in files.items():
+            z.writestr(k, v)
+
+
+@pytest.mark.slow          # ~1-2 min on 2 loaded cores: two bench scripts, each compiling its kernels
+def test_gpu_script_runs_end_to_end_on_cpu(tmp_path):
+    """bench/gpu.sh run in its quick mode on the CPU: installs the carried wheels with --no-index into its own
+    folder, runs both benches on the carried scene file and prints the one table."""
+    from planner.scene_build import build_scene
+    from planner.tunnel import make_tunnel
+    from shotsim import save_scene
+
+    save_scene(build_scene(make_tunnel(length=2.0, face_area_cm2=60.0, seed=1), name="quick"),
+               tmp_path / "quick-scene.npz")
+    _dummy_wheel(tmp_path)
+    (tmp_path / "requirements.txt").write_text("gpu-bench-probe\n")
+    env = dict(os.environ, PYTHON=sys.executable, SHOTSIM_GPU_BENCH_QUICK="1", JAX_PLATFORMS="cpu",
+               SHOTSIM_CACHE=str(tmp_path / "cache"))
+    p = subprocess.run(["bash", os.path.join(ROOT, "bench", "gpu.sh"), "run", str(tmp_path)], env=env,
+                       capture_output=True, text=True, timeout=900, cwd=ROOT)
+    assert p.returncode == 0, p.stderr[-3000:]
+    table = p.stdout[p.stdout.index("| gpu.sh | value |"):].splitlines()
+    rows = dict(line.strip("|").split("|")[:2] for line in table[2:] if line.startswith("|"))
+    rows = {k.strip(): v.strip() for k, v in rows.items()}
+    assert rows["card"].startswith("cpu") and rows["jax"] == __import__("jax").__version__
+    assert int(rows["steps_per_s_batch"]) > 0 and rows["sweep sets"] == "8"
+    assert rows["sweep grid"] == "quick (8 sets)" and float(rows["sweep wall s"]) > 0
+    site = [d for d in os.listdir(tmp_path) if d.startswith("site-py")]
+    assert len(site) == 1 and (tmp_path / site[0] / "gpu_bench_probe.py").exists()
