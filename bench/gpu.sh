@@ -65,6 +65,9 @@ frequency = [2, 3]
 
 run() {
     "$PY" -c "import jax" || { echo "gpu.sh: error: $PY has no jax (install the node's CUDA jax first)" >&2; exit 2; }
+    "$PY" -c "import jax, sys; v = tuple(int(x) for x in jax.__version__.split('.')[:3] if x.isdigit())
+if jax.default_backend() == 'gpu' and (0, 10, 2) <= v < (0, 11, 1):
+    print(f'gpu.sh: warning: jax {jax.__version__}: float32 scatter-add is slow on GPU before 0.11.1', file=sys.stderr)"
     local site scene log kargs sargs t0 label
     site="$(install)"
     export PYTHONPATH="$site${PYTHONPATH:+:$PYTHONPATH}"
