@@ -39,6 +39,7 @@ from robot_link.link import DEFAULT_HOST, DEFAULT_PORT, Endpoint, LinkClosed, Li
 from robot_link.motion import CORNER_S, LOOKAHEAD, TICK_S, Executor
 from robot_link.zones import LinearPath, feed
 from planner.robot import load_robot
+from shotsim.atomic import atomic_path
 
 log = logging.getLogger(__name__)
 LOG_COLUMNS = ("t_s", "seq", "j1", "j2", "j3", "j4", "j5", "j6", "tcp_x", "tcp_y", "tcp_z", "axis_x", "axis_y",
@@ -283,6 +284,21 @@ class Emulator:
             self.cond.notify_all()
 
     # ------------------------------------------------------------------------------------- connections
+    def _connections(self, endpoint, over):
+        """Each connection accepted (server) or made (client) on endpoint until over() or it closes; a
+        connection is closed when the loop body is done with it."""
+        while not over():
+            try:
+                conn = endpoint.open(time.monotonic() + 1.0, over)
+            except LinkTimeout:
+                continue
+            except LinkClosed:
+                return
+            try:
+                yield conn
+            finally:
+                conn.close()
+
     def _io_loop(self):
         from robot_link.serve_native import native_session
         from robot_link.serve_simple import simple_session
@@ -290,13 +306,7 @@ class Emulator:
         session = native_session if self.protocol == "native" else simple_session
         over = lambda: self._stop.is_set() or self.served
         try:
-            while not over():
-                try:
-                    conn = self.endpoint.open(time.monotonic() + 1.0, over)
-                except LinkTimeout:
-                    continue
-                except LinkClosed:
-                    break
+            for conn in self._connections(self.endpoint, over):
                 self.sessions += 1
                 try:
                     session(self, conn)
@@ -304,8 +314,7 @@ class Emulator:
                     log.info("fault: dropping the connection after %d points", self.faults.received)
                 except (LinkClosed, LinkTimeout, P.ProtocolError) as e:
                     log.info("connection ended: %s", e)
-                finally:
-                    conn.close()
+                conn.close()                                 # before the client's retry pause
                 if self.role == "client" and not over():
                     time.sleep(self.endpoint.retry_s)
         finally:
@@ -315,19 +324,11 @@ class Emulator:
         from robot_link.serve_simple import state_session
 
         over = lambda: self._stop.is_set() or self.finished.is_set()
-        while not over():
-            try:
-                conn = self.state_endpoint.open(time.monotonic() + 1.0, over)
-            except LinkTimeout:
-                continue
-            except LinkClosed:
-                break
+        for conn in self._connections(self.state_endpoint, over):
             try:
                 state_session(self, conn, over)
             except (LinkClosed, LinkTimeout, P.ProtocolError) as e:
                 log.info("state connection ended: %s", e)
-            finally:
-                conn.close()
             if self.role == "client" and not over():
                 time.sleep(self.state_endpoint.retry_s)
 
@@ -355,15 +356,13 @@ class Emulator:
         """Write the executed log of `job` (default: the current or last job) as CSV (LOG_COLUMNS); returns the
         row count. Written to a temporary file first, then renamed into place."""
         a = self.log_arrays(job)
-        tmp = f"{path}.tmp-{os.getpid()}"
-        with open(tmp, "w", newline="", encoding="ascii") as fh:
+        with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="ascii") as fh:
             w = csv.writer(fh)
             w.writerow(LOG_COLUMNS)
             for i in range(a["t_s"].shape[0]):
                 w.writerow([f"{a['t_s'][i]:.6f}", int(a["seq"][i])] + [f"{v:.7f}" for v in a["q"][i]] +
                            [f"{v:.6f}" for v in a["tcp"][i]] + [f"{v:.6f}" for v in a["axis"][i]] +
                            [int(a["spray"][i])])
-        os.replace(tmp, path)
         return int(a["t_s"].shape[0])
 
 

@@ -1,7 +1,66 @@
+"""Session fixtures shared by the test modules, and two session-wide settings:
+
+- A persistent XLA compilation cache private to this test session (a fresh temporary directory, removed at
+  the end; the suite's numbers are cold-cache numbers). jax reads JAX_COMPILATION_CACHE_DIR when it loads, so
+  it is set here, before any test module imports jax; subprocesses (the sweep kill/resume and device tests,
+  Ray workers, the CLI in a child process) inherit it. Every computation that several tests compile again
+  with the same HLO (a new `grad.Optimiser` or `offset` closure, an in-process CLI call, a child process) is
+  then loaded from disk instead of recompiled. A user's own JAX_COMPILATION_CACHE_DIR is left alone;
+  SHOTSIM_TEST_NO_COMPILE_CACHE=1 turns the cache off (to measure it).
+- SHOTSIM_TEST_COMPILE_REPORT=1 prints, after the run, the tests that spent the most time compiling
+  (tracing + lowering + XLA, from jax.monitoring events), to see where the suite's time goes.
+"""
 import os
+import shutil
+import tempfile
+from collections import defaultdict
 
 import numpy as np
 import pytest
+
+_XLA_CACHE = None
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ and os.environ.get("SHOTSIM_TEST_NO_COMPILE_CACHE", "") in ("", "0"):
+    _XLA_CACHE = tempfile.mkdtemp(prefix="shotsim-test-xla-")
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _XLA_CACHE
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "-1")
+
+_COMPILE_S = defaultdict(float)       # test nodeid -> seconds of jax compilation events
+_CURRENT = ["(collection)"]
+_COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
+                   "/jax/core/compile/backend_compile_duration")
+
+
+def pytest_configure(config):
+    if os.environ.get("SHOTSIM_TEST_COMPILE_REPORT", "") in ("", "0"):
+        return
+    from jax import monitoring
+
+    def on_duration(name, secs, **_):
+        if name in _COMPILE_EVENTS:
+            _COMPILE_S[_CURRENT[0]] += secs
+    monitoring.register_event_duration_secs_listener(on_duration)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    _CURRENT[0] = item.nodeid
+    yield
+    _CURRENT[0] = "(between tests)"
+
+
+def pytest_terminal_summary(terminalreporter):
+    if not _COMPILE_S:
+        return
+    total = sum(_COMPILE_S.values())
+    terminalreporter.write_line(f"jax compilation: {total:.1f} s in all; the 25 tests with the most:")
+    for nodeid, secs in sorted(_COMPILE_S.items(), key=lambda kv: -kv[1])[:25]:
+        terminalreporter.write_line(f"  {secs:7.1f} s  {nodeid}")
+
+
+def pytest_unconfigure(config):
+    if _XLA_CACHE:
+        shutil.rmtree(_XLA_CACHE, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")

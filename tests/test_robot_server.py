@@ -59,6 +59,16 @@ def _executed(sub, job, seq):
             and sub.statuses and sub.statuses[-1]["in_motion"] == 0)
 
 
+def _end_job(c, sub, job, joints):
+    """END_TRAJECTORY on client c: SUCCESS, the state port shows job `job` executed to its last point and
+    at rest, and the motion socket carried replies only; then both sockets close."""
+    assert c.point(END_TRAJECTORY, joints[-1])[2] == SUCCESS
+    assert sub.wait_until(lambda s: _executed(s, job, N - 1))
+    assert {f[1] for f in c.received} == {SERVICE_REPLY}
+    c.close()
+    sub.close()
+
+
 def test_simple_message_two_jobs_across_a_reconnect(tmp_path, joints):
     em, log = _server(tmp_path, "simple-message")
     try:
@@ -101,11 +111,7 @@ def test_simple_message_two_jobs_across_a_reconnect(tmp_path, joints):
         intruder.close()
         for i in range(5, N):
             assert c3.point(i, joints[i])[2] == SUCCESS, i   # 5 and 6 are already queued: SUCCESS, not again
-        assert c3.point(END_TRAJECTORY, joints[-1])[2] == SUCCESS
-        assert sub.wait_until(lambda s: _executed(s, 2, N - 1))
-        assert {f[1] for f in c3.received} == {SERVICE_REPLY}
-        c3.close()
-        sub.close()
+        _end_job(c3, sub, 2, joints)
     finally:
         em.stop()
     assert [(j.number, j.points, j.ended, j.mode) for j in em.jobs] == [(1, N, "end", "stream"),
@@ -148,11 +154,7 @@ def test_simple_message_robustness_keeps_the_server_up(tmp_path, joints):
         c.send(frame(JOINT_TRAJ_PT, SERVICE_REPLY, traj_pt_body(1, joints[1])))   # a stray reply: ignored
         for i in range(1, N):
             assert c.point(i, joints[i])[2] == SUCCESS
-        assert c.point(END_TRAJECTORY, joints[-1])[2] == SUCCESS
-        assert sub.wait_until(lambda s: _executed(s, 1, N - 1))
-        assert {f[1] for f in c.received} == {SERVICE_REPLY}
-        c.close()
-        sub.close()
+        _end_job(c, sub, 1, joints)
     finally:
         em.stop()
     assert [j.points for j in em.jobs] == [N]
