@@ -82,13 +82,18 @@ def test_opt_out_in_a_process(tmp_path):
 
 
 def test_start_up_does_not_import_jax(tmp_path):
-    code = ("import sys; from shotsim_cli.main import main; rc = main(['tunnel', '--out', sys.argv[1], '--length', "
-            "'1', '--face-area-cm2', '60']); import shotsim; assert shotsim.__all__; "
-            "print(rc, 'jax' in sys.modules)")
+    """`shotsim tunnel` never loads jax; the console script (argv None) turns the cache on through JAX_*
+    environment variables only, an in-process caller (argv given) does not."""
+    code = ("import os, sys; from shotsim_cli.main import main; args = ['tunnel', '--out', sys.argv[1], '--length', "
+            "'1', '--face-area-cm2', '60']; rc = main(args); given = os.environ.get('JAX_COMPILATION_CACHE_DIR'); "
+            "sys.argv = ['shotsim'] + args; rc2 = main(); import shotsim; assert shotsim.__all__; "
+            "print(rc, rc2, given, os.environ.get('JAX_COMPILATION_CACHE_DIR'), 'jax' in sys.modules)")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_") and k != compile_cache.OPT_OUT_ENV}
     p = subprocess.run([sys.executable, "-c", code, str(tmp_path / "t.ply")], capture_output=True, text=True,
-                       timeout=300, cwd=ROOT, env=dict(os.environ, PYTHONPATH=ROOT, SHOTSIM_CACHE=str(tmp_path)))
+                       timeout=300, cwd=ROOT, env=dict(env, PYTHONPATH=ROOT, SHOTSIM_CACHE=str(tmp_path)))
     assert p.returncode == 0, p.stderr[-3000:]
-    assert p.stdout.split()[-2:] == ["0", "False"], p.stdout
+    assert p.stdout.split()[-5:] == ["0", "0", "None", str(tmp_path / "xla"), "False"], p.stdout
+    assert (tmp_path / "xla").is_dir()
 
 
 def test_lazy_exports_resolve():
