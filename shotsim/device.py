@@ -12,11 +12,12 @@ window row are one contiguous range of the sorted arrays. Heightmaps are kept in
 kernel and permuted back to mesh order at the edge (`to_mesh_order`).
 
 Size classes: the face arrays are padded to `face_class(nf)` rows, the bucket grid to multiples of
-`BUCKET_MULTIPLE`, the chart's y axis to a multiple of `CHART_Y_MULTIPLE` and each window row's slot count
-to a multiple of `SLOT_MULTIPLE`. Padded faces sit after the last real one: no bucket range holds them (never
-a candidate), their packed rows are 0 (no deposit, even in the dense kernel) and their centroid height is
-PAD_FACE_Z (below any ground: no section metric counts them). `to_mesh_order` drops them. Padded buckets are
-empty, padded chart columns invalid (and the chart lookup clamps to the real columns).
+`BUCKET_MULTIPLE`, the chart's axes to multiples of `CHART_THETA_MULTIPLE` / `CHART_Y_MULTIPLE`, each window
+row's slot count to a multiple of `SLOT_MULTIPLE`. Padded faces sit after the last real one: no bucket
+range holds them (never a candidate), their packed rows are 0 (no deposit, even in the dense kernel) and
+their centroid height is PAD_FACE_Z (below any ground: no section metric counts them); `to_mesh_order`
+drops them. Padded buckets are empty, padded chart rows and columns invalid (the chart lookup clamps to the
+real ones). The window's reach is sized with the arc scale rounded down to 1/64, so similar meshes share it.
 """
 from __future__ import annotations
 
@@ -37,10 +38,11 @@ FACE_COLUMNS = ("q0x", "q0y", "q0z", "q1x", "q1y", "q1z", "q2x", "q2y", "q2z", "
 FACE_MULTIPLE = 1024        # face count classes: a geometric ladder (ratio 2^(1/8)) rounded to this
 BUCKET_MULTIPLE = 8         # bucket grid rows / columns
 CHART_Y_MULTIPLE = 16       # chart samples along y
+CHART_THETA_MULTIPLE = 16   # chart samples along theta
 SLOT_MULTIPLE = 4           # candidate slots per window row (default tunnel: 453 exact -> 500 slots)
 PAD_FACE_Z = -1.0e9         # centroid z of a padded face, m: below any ground_z
-SCALARS = ("chart_theta0", "chart_dtheta", "chart_y0", "chart_dy", "chart_n_y", "bucket_s0", "bucket_y0",
-           "ground_z")
+SCALARS = ("chart_theta0", "chart_dtheta", "chart_y0", "chart_dy", "chart_n_theta", "chart_n_y", "chart_split",
+           "bucket_s0", "bucket_y0", "ground_z")
 
 
 @functools.partial(jax.tree_util.register_dataclass,
@@ -50,18 +52,20 @@ SCALARS = ("chart_theta0", "chart_dtheta", "chart_y0", "chart_dy", "chart_n_y", 
                    meta_fields=[])
 @dataclasses.dataclass(frozen=True)
 class DeviceScene:
-    """chart_r, chart_valid: (n_theta, n_y) float32 (NaN replaced by 0; valid is 1/0; n_y padded, the
+    """chart_r, chart_valid: (n_theta, n_y) float32 (NaN replaced by 0; valid is 1/0; both axes padded, the
     padding invalid). chart_normal_in: (n_theta, n_y, 3) float32. axis_xz: (2,) float32.
     faces: (nf, 16) float32 packed rows, one gather per face (FACE_COLUMNS): the 3 vertices (m), the
     centroid (m), the inward unit normal, and the zone rebound 0.1 + 0.15 (0.5 n_in.[0,0,-1] + 0.5)^2.
     face_y, face_z, face_theta: (nf,) centroid chart coordinates. All face arrays in sorted order, nf the
     padded count (Layout.n_faces); the first n_mesh_faces are the mesh's.
     row_arc: (n_theta,) arc length (m) along the mean cross-section at each chart theta: bucket rows are
-    uniform in it. row_offsets: (n_tb * n_yb + 1,) int32 CSR offsets of buckets (row-major).
+    uniform in it (padded rows repeat the last). row_offsets: (n_tb * n_yb + 1,) int32 CSR offsets of
+    buckets (row-major).
     sorted_to_mesh: (nf,) int32, mesh face index of each sorted face (padded faces: n_mesh_faces + k, off
     the mesh). n_mesh_faces: () int32.
     Scalars, () float32: chart grid theta_k = chart_theta0 + k chart_dtheta (rad), y_j = chart_y0 + j chart_dy
-    (m), chart_n_y the real y samples; bucket origin bucket_s0 (arc, m), bucket_y0 (m); ground_z (m).
+    (m), chart_n_theta and chart_n_y the real sample counts; chart_split () int32 the first chart index with
+    theta >= pi/2 (the crown; clipped to 1..n_theta-1); bucket origin bucket_s0 (arc, m), bucket_y0 (m); ground_z (m).
     """
 
     chart_r: jax.Array
@@ -80,7 +84,9 @@ class DeviceScene:
     chart_dtheta: jax.Array
     chart_y0: jax.Array
     chart_dy: jax.Array
+    chart_n_theta: jax.Array
     chart_n_y: jax.Array
+    chart_split: jax.Array
     bucket_s0: jax.Array
     bucket_y0: jax.Array
     ground_z: jax.Array
@@ -97,18 +103,17 @@ def _host(**kw):
 class Layout:
     """Static (hashable) facts of a prepared scene, rounded to size classes.
 
-    Chart grid shape chart_shape (n_theta, n_y padded); theta split: the first chart index with theta >=
-    pi/2 (the crown; clipped to 1..n_theta-1). Buckets: row i covers arc [bucket_s0 + i bucket_ds, ...) of
-    row_arc, y bucket j covers [bucket_y0 + j bucket_dy, ...); grid (n_tb, n_yb) padded. Window: rows
-    i_aim + k for k in -row_reach..row_reach; row k spans y buckets j_aim - row_half[k] .. j_aim +
-    row_half[k] and holds at most row_slots[k] faces. n_faces: the padded face count.
+    Chart grid shape chart_shape (n_theta, n_y), both padded (the real counts are DeviceScene's). Buckets:
+    row i covers arc [bucket_s0 + i bucket_ds, ...) of row_arc, y bucket j covers [bucket_y0 + j bucket_dy,
+    ...); grid (n_tb, n_yb) padded. Window: rows i_aim + k for k in -row_reach..row_reach; row k spans y
+    buckets j_aim - row_half[k] .. j_aim + row_half[k] and holds at most row_slots[k] faces. n_faces: the
+    padded face count.
 
     The scene's floats (chart_theta0, chart_dtheta, chart_y0, chart_dy, bucket_s0, bucket_y0, ground_z) and
     n_mesh_faces are kept here as HOST copies only (not compared, not hashed); the kernels read DeviceScene's.
     """
 
     chart_shape: tuple
-    theta_split: int
     bucket_ds: float
     bucket_dy: float
     n_tb: int
@@ -155,7 +160,7 @@ def _arc_rows(scene: Scene, theta_c, valid):
     """Bucket rows are uniform in arc length along the mean cross-section (not in theta, whose arc per
     radian changes with the distance from the axis). Returns row_arc (n_theta,) m at each chart theta, the
     worst ratio r / r_mean on the wall (<= 1: a face's true arc distance is at least its table distance
-    times it) and s_c (nf,) the faces' arc coordinate."""
+    times it, rounded down to a 1/64 step) and s_c (nf,) the faces' arc coordinate."""
     r = scene.chart_r
     n_t = r.shape[0]
     r_mean = np.nanmedian(np.where(valid, r, np.nan), axis=1)
@@ -163,6 +168,8 @@ def _arc_rows(scene: Scene, theta_c, valid):
     row_arc = np.concatenate([[0.0], np.cumsum(0.5 * (r_mean[1:] + r_mean[:-1]) * scene.chart_dtheta)])
     ratio = np.where(valid, r / r_mean[:, None], np.inf)
     arc_scale = float(min(np.min(ratio), 1.0))
+    # rounded down on a 1/64 ladder (a wider window, never a narrower one): similar meshes share the reach
+    arc_scale = math.floor(arc_scale * 64) / 64 or arc_scale
     s_c = np.interp(theta_c, scene.chart_theta0 + scene.chart_dtheta * np.arange(n_t), row_arc)
     return row_arc, arc_scale, s_c
 
@@ -222,12 +229,16 @@ def prepare(scene: Scene, model: SprayModel = DEFAULT_MODEL, *, candidate_radius
     row_half, row_slots = _window(counts.reshape(n_tb, n_yb), reach, bucket_size * arc_scale, candidate_radius,
                                   bucket_size)
 
-    nf_pad, ny_pad, last = face_class(nf), _round_up(n_y, CHART_Y_MULTIPLE), order[-1]
+    nf_pad, last = face_class(nf), order[-1]
+    nt_pad, ny_pad = _round_up(n_t, CHART_THETA_MULTIPLE), _round_up(n_y, CHART_Y_MULTIPLE)
     n_in = scene.face_normals_in
     zone = model.rebound_base + model.rebound_zone * (0.5 * (-n_in[:, 2]) + 0.5) ** 2
     packed = np.concatenate([tri.reshape(-1, 9), cen, n_in, zone[:, None]], axis=1)[order]
-    pad_cols = lambda a: np.concatenate([a, np.zeros((n_t, ny_pad - n_y) + a.shape[2:], a.dtype)], axis=1)
+    pad_cols = lambda a: _pad_rows(np.concatenate([a, np.zeros((n_t, ny_pad - n_y) + a.shape[2:], a.dtype)],
+                                                  axis=1), nt_pad, 0)
     f32 = lambda a: jnp.asarray(np.asarray(a, np.float32))
+    split = int(np.clip(np.searchsorted(scene.chart_theta0 + scene.chart_dtheta * np.arange(n_t), np.pi / 2),
+                        1, n_t - 1))
     scalars = dict(chart_theta0=float(scene.chart_theta0), chart_dtheta=float(scene.chart_dtheta),
                    chart_y0=float(scene.chart_y0), chart_dy=float(scene.chart_dy), bucket_s0=s_b0, bucket_y0=y_b0,
                    ground_z=float(scene.ground_z))
@@ -240,15 +251,14 @@ def prepare(scene: Scene, model: SprayModel = DEFAULT_MODEL, *, candidate_radius
         face_y=f32(_pad_rows(y_c[order], nf_pad, y_c[last])),
         face_z=f32(_pad_rows(cen[order, 2], nf_pad, PAD_FACE_Z)),
         face_theta=f32(_pad_rows(theta_c[order], nf_pad, theta_c[last])),
-        row_arc=f32(row_arc),
+        row_arc=f32(_pad_rows(row_arc, nt_pad, row_arc[-1])),
         row_offsets=jnp.asarray(offsets),
         sorted_to_mesh=jnp.asarray(np.concatenate([order, np.arange(nf, nf_pad)]).astype(np.int32)),
-        n_mesh_faces=jnp.asarray(nf, jnp.int32), chart_n_y=f32(n_y),
+        n_mesh_faces=jnp.asarray(nf, jnp.int32), chart_n_theta=f32(n_t), chart_n_y=f32(n_y),
+        chart_split=jnp.asarray(split, jnp.int32),
         **{k: f32(v) for k, v in scalars.items()},
     )
-    split = int(np.clip(np.searchsorted(scene.chart_theta0 + scene.chart_dtheta * np.arange(n_t), np.pi / 2),
-                        1, n_t - 1))
-    layout = Layout(chart_shape=(int(n_t), int(ny_pad)), theta_split=split, bucket_ds=float(bucket_size),
+    layout = Layout(chart_shape=(int(nt_pad), int(ny_pad)), bucket_ds=float(bucket_size),
                     bucket_dy=float(bucket_size), n_tb=n_tb, n_yb=n_yb, row_half=row_half, row_slots=row_slots,
                     n_faces=nf_pad, model=model, n_mesh_faces=int(nf), **scalars)
     return dev, layout

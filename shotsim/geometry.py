@@ -29,10 +29,8 @@ def dot(a, b):
 def chart_lookup(dev, lay, theta, y):
     """Bilinear chart sample at theta (...,) rad, y (...,) m -> (r (...,) m, normal_in (..., 3) unit,
     valid (...,) in [0, 1]). Coordinates outside the chart clamp to its edge (valid tells). The grid's
-    origin and steps are dev's (traced); lay gives the static theta count; the real y count is
-    dev.chart_n_y (the chart's y axis is padded to a size class)."""
-    n_t = lay.chart_shape[0]
-    n_y = dev.chart_n_y
+    origin, steps and real sample counts are dev's (traced; the chart arrays are padded to a size class)."""
+    n_t, n_y = dev.chart_n_theta, dev.chart_n_y
     ut = (theta - dev.chart_theta0) / dev.chart_dtheta
     uy = (y - dev.chart_y0) / dev.chart_dy
     ft = jnp.clip(ut, 0.0, n_t - 1.001)
@@ -56,7 +54,7 @@ def chart_lookup(dev, lay, theta, y):
 
 
 def chart_thetas(dev, lay):
-    """(n_theta,) float32 chart theta grid, rad."""
+    """(n_theta,) float32 chart theta grid, rad (n_theta padded: the grid continues past the real samples)."""
     return dev.chart_theta0 + dev.chart_dtheta * jnp.arange(lay.chart_shape[0], dtype=jnp.float32)
 
 

@@ -64,7 +64,7 @@ def face_increments(faces, nozzle, axis, volume, model, smooth_cm: float = 0.0):
 def candidate_slots(dev, lay, theta, y):
     """Sorted-face indices (S,) and validity (S,) of the window around chart point (theta, y) (the grid
     origins are dev's traced scalars; lay gives the static window shape)."""
-    ft = jnp.clip((theta - dev.chart_theta0) / dev.chart_dtheta, 0.0, lay.chart_shape[0] - 1.001)
+    ft = jnp.clip((theta - dev.chart_theta0) / dev.chart_dtheta, 0.0, dev.chart_n_theta - 1.001)
     k0 = jnp.floor(ft).astype(jnp.int32)
     s = dev.row_arc[k0] + (ft - k0) * (dev.row_arc[k0 + 1] - dev.row_arc[k0])
     i = jnp.floor((s - dev.bucket_s0) / lay.bucket_ds).astype(jnp.int32)

@@ -52,12 +52,16 @@ def cross_section(dev, lay, y0, z_start_abs):
     seg = jnp.where(ok[1:] & ok[:-1], safe_norm(q[1:] - q[:-1]), 0.0)
     s = jnp.concatenate([jnp.zeros(1, q.dtype), jnp.cumsum(seg)])
     z = jnp.where(ok, q[:, 2], -1e3)
-    split = lay.theta_split
-    # +x side: z rises from the seam to the crown; -x side: falls. cummax makes each side monotone.
-    z_up = jax.lax.cummax(z[:split])
-    th_start = jnp.interp(z_start_abs, z_up, theta[:split])
-    z_down = jax.lax.cummax(z[split:][::-1])
-    th_end = jnp.interp(z_start_abs, z_down, theta[split:][::-1])
+    # +x side (k < split): z rises from the seam to the crown; -x side (split <= k < n, n the real samples;
+    # the grid is padded past n): falls. cummax makes each side monotone; the other side's samples (and the
+    # padding) are held at -1e3 below any start height, and the interpolations clamp as on each side alone.
+    k = jnp.arange(theta.shape[0])
+    split, n = dev.chart_split, dev.chart_n_theta.astype(jnp.int32)
+    z_up = jax.lax.cummax(jnp.where(k < split, z, -1e3))
+    th_start = jnp.interp(z_start_abs, z_up, theta, right=theta[split - 1])
+    z_down = jax.lax.cummax(jnp.where((k >= split) & (k < n), z, -1e3)[::-1])
+    th_end = jnp.where(z_start_abs < z[n - 1], theta[n - 1],
+                       jnp.interp(z_start_abs, z_down, theta[::-1], right=theta[split]))
     s_start = jnp.interp(th_start, theta, s)
     s_end = jnp.interp(th_end, theta, s)
     return theta, s, s_start, s_end

@@ -72,7 +72,7 @@ def test_opt_out(tmp_path, monkeypatch):
     assert not compile_cache.disabled()
     s = compile_cache.settings(str(tmp_path))
     assert s["jax_compilation_cache_dir"] == str(tmp_path / "xla")
-    assert s["jax_persistent_cache_min_compile_time_secs"] == compile_cache.MIN_COMPILE_TIME_S < 1.0   # below jax's 1 s default
+    assert s["jax_persistent_cache_min_compile_time_secs"] == compile_cache.MIN_COMPILE_TIME_S < 1.0  # jax: 1 s
 
 
 def test_opt_out_in_a_process(tmp_path):
