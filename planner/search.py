@@ -111,6 +111,38 @@ def _follow(qb, vb, q_prev):
     return qb[r, j], d[r, j]
 
 
+def _sample_moves(ik_fn, T, S, seg, br, q_a, jump_rad, keep_samples):
+    """Walk every candidate move (row r: segment seg[r], IK branch br[r], from joints q_a[r]) through its
+    segment's S[seg[r]] intermediate poses, following the nearest same-branch solution each time.
+
+    T: (L, 4, 4) targets; S: (L - 1,) samples per segment; seg, br: (R,) int; q_a: (R, 6) rad. Returns ok (R,)
+    bool (no sample jumped more than jump_rad), cur (R, 6) the joints at the move's end, travel (R,) summed
+    joint-space path length, moved (R, 6) summed |dq| per joint, and trail (list of (R, 6), one per sample,
+    or None without keep_samples)."""
+    ok = np.ones(len(seg), dtype=bool)
+    cur = q_a.copy()
+    travel = np.zeros(len(seg))
+    moved = np.zeros((len(seg), 6))
+    trail = [cur.copy()] if keep_samples else None
+    for j in range(1, int(S.max()) + 1):
+        act_seg = np.flatnonzero(S >= j)                                          # segments still sampling
+        Qj, Vj = _by_branch(ik_fn(segment_poses(T[act_seg], T[act_seg + 1], j / S[act_seg])))
+        pos = np.full(len(T) - 1, -1)
+        pos[act_seg] = np.arange(len(act_seg))
+        rows = np.flatnonzero((S[seg] >= j) & ok)
+        p = pos[seg[rows]]
+        qn, d = _follow(Qj[p, br[rows]], Vj[p, br[rows]], cur[rows])
+        good = d <= jump_rad
+        ok[rows[~good]] = False
+        g = rows[good]
+        travel[g] += np.linalg.norm(qn[good] - cur[g], axis=1)
+        moved[g] += np.abs(qn[good] - cur[g])
+        cur[g] = qn[good]
+        if keep_samples:
+            trail.append(cur.copy())
+    return ok, cur, travel, moved, trail
+
+
 def linear_graph(ik_fn: Callable, W_T_tcp: np.ndarray, *, speed: float = 0.5, v_max=None,
                  step_rad: float = STEP_RAD, jump_rad: float = JUMP_RAD, max_samples: int = MAX_SAMPLES,
                  max_move_rad: float = MAX_MOVE_RAD, keep_samples: bool = True) -> Graph:
@@ -146,30 +178,7 @@ def linear_graph(ik_fn: Callable, W_T_tcp: np.ndarray, *, speed: float = 0.5, v_
     S = np.ones(L - 1, dtype=np.int64)
     np.maximum.at(S, seg, need.astype(np.int64))
     S = np.clip(S, 1, max_samples)
-    ok = np.ones(len(seg), dtype=bool)
-    cur = q_a.copy()
-    travel = np.zeros(len(seg))
-    moved = np.zeros((len(seg), 6))
-    trail = [cur.copy()] if keep_samples else None
-    for j in range(1, int(S.max()) + 1):
-        act_seg = np.flatnonzero(S >= j)                                          # segments still sampling
-        t = j / S[act_seg]
-        Tj = segment_poses(T[act_seg], T[act_seg + 1], t)
-        r = ik_fn(Tj)
-        Qj, Vj = _by_branch(r)
-        pos = np.full(L - 1, -1)
-        pos[act_seg] = np.arange(len(act_seg))
-        rows = np.flatnonzero((S[seg] >= j) & ok)
-        p = pos[seg[rows]]
-        qn, d = _follow(Qj[p, br[rows]], Vj[p, br[rows]], cur[rows])
-        good = d <= jump_rad
-        ok[rows[~good]] = False
-        g = rows[good]
-        travel[g] += np.linalg.norm(qn[good] - cur[g], axis=1)
-        moved[g] += np.abs(qn[good] - cur[g])
-        cur[g] = qn[good]
-        if keep_samples:
-            trail.append(cur.copy())
+    ok, cur, travel, moved, trail = _sample_moves(ik_fn, T, S, seg, br, q_a, jump_rad, keep_samples)
     # the move's end must be a node of the next level (the same slot: same branch, same 2 pi copy)
     end_slot = np.full(len(seg), -1)
     rows = np.flatnonzero(ok)
