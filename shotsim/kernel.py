@@ -1,6 +1,7 @@
 """The deposition kernel (docs/design.md §4.3-4.8): per step a fixed-size candidate set of faces around the aim point
 (a window over the chart buckets, `Layout.n_slots` faces, not the mesh), gather, compute, scatter-add, in
-chunks of steps so memory stays O(chunk * slots) however long the path is. Float32.
+chunks of steps so memory stays O(chunk * slots) however long the path is. Float32. The faces are gathered
+as 16 columns (structure of arrays), not as (S, 16) rows: BENCHMARKS.md "Where the kernel's time goes".
 """
 from __future__ import annotations
 
@@ -32,17 +33,27 @@ def face_increments(faces, nozzle, axis, volume, model, smooth_cm: float = 0.0):
 
     faces: (S, 16) packed face rows (device.FACE_COLUMNS: 3 vertices, centroid, inward unit normal, zone
     rebound); nozzle: (3,) m; axis: (3,) unit attack axis; volume: () m^3 sprayed in the step; smooth_cm
-    (static): see thickness_cm. Returns (S,).
-
-    The projected-area ratio uses an exact identity instead of building the projected triangle: with
-    w_i = q_i - N and c_i = w_i . z, the triangle q_i' = N + w_i h / c_i has area
-    0.5 h^2 |det(w_0, w_1, w_2)| / (c_0 c_1 c_2), and det(w_0, w_1, w_2) = 2 A_C (d . n), so
-    A_S / A_C = h^2 |d . n| / (c_0 c_1 c_2) for any planar triangle.
+    (static): see thickness_cm. Returns (S,). The math is `column_increments` on the 16 columns.
     """
-    f = {name: faces[:, i] for i, name in enumerate(FACE_COLUMNS)}
-    nx_, ny_, nz_ = nozzle[0], nozzle[1], nozzle[2]
-    zx, zy, zz = axis[0], axis[1], axis[2]
-    # everything below is elementwise on (S,) columns: one fused loop, no small matmuls
+    return column_increments([faces[:, i] for i in range(len(FACE_COLUMNS))], nozzle, axis, volume, model,
+                             smooth_cm)
+
+
+def column_increments(cols, nozzle, axis, volume, model, smooth_cm: float = 0.0):
+    """`face_increments` on face columns (structure of arrays): cols is 16 arrays of one shape (..., S)
+    in device.FACE_COLUMNS order; nozzle, axis: (..., 3) m / unit, broadcast against the columns' leading
+    dimensions (one step per row); volume: () or (..., 1) m^3. Returns (..., S) m.
+
+    Everything is elementwise on the columns: XLA turns it into a few loop fusions over contiguous
+    arrays (no small matmuls, no strided row reads). The projected-area ratio uses an exact identity
+    instead of building the projected triangle: with w_i = q_i - N and c_i = w_i . z, the triangle
+    q_i' = N + w_i h / c_i has area 0.5 h^2 |det(w_0, w_1, w_2)| / (c_0 c_1 c_2), and
+    det(w_0, w_1, w_2) = 2 A_C (d . n), so A_S / A_C = h^2 |d . n| / (c_0 c_1 c_2) for any planar triangle.
+    """
+    f = dict(zip(FACE_COLUMNS, cols))
+    nozzle, axis = jnp.asarray(nozzle), jnp.asarray(axis)
+    nx_, ny_, nz_ = (nozzle[..., i, None] for i in range(3))
+    zx, zy, zz = (axis[..., i, None] for i in range(3))
     dx, dy, dz = f["cx"] - nx_, f["cy"] - ny_, f["cz"] - nz_
     along = dx * zx + dy * zy + dz * zz
     cx, cy, cz = dy * zz - dz * zy, dz * zx - dx * zz, dx * zy - dy * zx
@@ -116,15 +127,15 @@ def deposit_steps(dev, lay, tcp, axis, volumes, owner=None, n_sets: int = 1, *, 
     owner = jnp.zeros(tcp.shape[0], jnp.int32) if owner is None else owner
     xs = _chunked(chunk, tcp, axis, vols / m.reference_volume_m3, owner)
 
-    def one(p, a):
-        theta, y = chart_coords(dev, lay, p)
-        idx, ok = candidate_slots(dev, lay, theta, y)
-        dh = face_increments(dev.faces[idx], p - m.nozzle_distance * a, a, m.reference_volume_m3, m, smooth_cm)
-        return idx, jnp.where(ok, dh, 0.0)
+    columns = dev.faces.T                  # (16, nf): each column gathers into a contiguous (chunk, S) array
 
     def body(h, x):
         p, a, k, o = x
-        idx, dh = jax.vmap(one)(p, a)                                     # (chunk, S)
+        theta, y = chart_coords(dev, lay, p)
+        idx, ok = jax.vmap(lambda t, yy: candidate_slots(dev, lay, t, yy))(theta, y)   # (chunk, S)
+        dh = column_increments([c[idx] for c in columns], p - m.nozzle_distance * a, a, m.reference_volume_m3,
+                               m, smooth_cm)
+        dh = jnp.where(ok, dh, 0.0)
         inc = dh[:, None, :] * k[:, :, None]                              # (chunk, K, S)
         flat = ((o[:, None] * K + jnp.arange(K))[:, :, None] * nf + idx[:, None, :]).reshape(-1)
         return h.at[flat].add(inc.reshape(-1), mode="drop"), None
