@@ -4,14 +4,38 @@ into batches (`plan_batches`). sweeps.ray_backend cuts its chunks with the same 
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
 from shotsim.kernel import STEP_CHUNK
 
 
-def padded(n: int, *, multiple: int = STEP_CHUNK, ratio: float = 2 ** 0.25) -> int:
-    """Smallest size >= n on a geometric ladder (ratio) rounded up to a multiple: few distinct shapes."""
+LADDER_ENV = "SHOTSIM_SIZE_LADDER"
+DEFAULT_LADDER_RATIO = 2 ** 0.25
+
+
+def ladder_ratio() -> float:
+    """The size ladder's ratio: the environment's SHOTSIM_SIZE_LADDER (a number > 1), else 2^(1/4). Each rung
+    is one compilation per entry point; a coarser ladder (say 2) compiles less often for up to twice the
+    padded size (padding steps past a set's end cost nothing in the exact kernel, which stops at the last
+    real chunk, but the differentiable objective runs them). The test suite uses 2."""
+    v = os.environ.get(LADDER_ENV, "")
+    if not v:
+        return DEFAULT_LADDER_RATIO
+    try:
+        r = float(v)
+    except ValueError:
+        r = 0.0
+    if not (1.0 < r <= 16.0):
+        raise ValueError(f"{LADDER_ENV} must be a number in (1, 16], got {v!r}")
+    return r
+
+
+def padded(n: int, *, multiple: int = STEP_CHUNK, ratio: float | None = None) -> int:
+    """Smallest size >= n on a geometric ladder (ratio, default `ladder_ratio()`) rounded up to a multiple:
+    few distinct shapes."""
+    ratio = ratio or ladder_ratio()
     n = max(int(n), 1)
     k = math.ceil(math.log(max(n / multiple, 1.0), ratio) - 1e-9)
     size = int(math.ceil(multiple * ratio ** k / multiple) * multiple)

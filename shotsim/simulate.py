@@ -219,6 +219,11 @@ class Simulator:
     def shapes(self, traj: Trajectory) -> Shapes:
         return self.measure([traj])[0]
 
+    def common_shapes(self, trajs) -> Shapes:
+        """One Shapes that fits every set of trajs (one path type and points_per_circle): `run(t, shapes)`
+        then compiles once for all of them (n_steps_real: the largest real count)."""
+        return Shapes(*(max(col) for col in zip(*self.measure(trajs))))
+
     def path(self, traj: Trajectory, n_vertices: int | None = None):
         """PathVertices of one trajectory (numpy-convertible jax arrays)."""
         n_vertices = n_vertices or self.shapes(traj).n_vertices

@@ -7,6 +7,9 @@
   with the same HLO (a new `grad.Optimiser` or `offset` closure, an in-process CLI call, a child process) is
   then loaded from disk instead of recompiled. A user's own JAX_COMPILATION_CACHE_DIR is left alone;
   SHOTSIM_TEST_NO_COMPILE_CACHE=1 turns the cache off (to measure it).
+- A coarser size ladder (SHOTSIM_SIZE_LADDER=2, shotsim.batching.ladder_ratio; the default is 2^(1/4)): the
+  tests' many small sets of different lengths then land on fewer padded shapes, so fewer compilations. The
+  ladder itself is tested with explicit ratios; results never depend on it (padding is masked).
 - SHOTSIM_TEST_COMPILE_REPORT=1 prints, after the run, the tests that spent the most time compiling
   (tracing + lowering + XLA, from jax.monitoring events), to see where the suite's time goes.
 """
@@ -25,7 +28,10 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ and os.environ.get("SHOTSIM_TES
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "-1")
 
+os.environ.setdefault("SHOTSIM_SIZE_LADDER", "2")
+
 _COMPILE_S = defaultdict(float)       # test nodeid -> seconds of jax compilation events
+_COMPILE_FN = defaultdict(lambda: [0.0, 0])   # "test nodeid | jit(fun)" -> [XLA seconds, compilations]
 _CURRENT = ["(collection)"]
 _COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
                    "/jax/core/compile/backend_compile_duration")
@@ -36,9 +42,13 @@ def pytest_configure(config):
         return
     from jax import monitoring
 
-    def on_duration(name, secs, **_):
+    def on_duration(name, secs, fun_name="?", **_):
         if name in _COMPILE_EVENTS:
             _COMPILE_S[_CURRENT[0]] += secs
+        if name == _COMPILE_EVENTS[-1]:
+            rec = _COMPILE_FN[f"{_CURRENT[0]} | {fun_name}"]
+            rec[0] += secs
+            rec[1] += 1
     monitoring.register_event_duration_secs_listener(on_duration)
 
 
@@ -56,6 +66,9 @@ def pytest_terminal_summary(terminalreporter):
     terminalreporter.write_line(f"jax compilation: {total:.1f} s in all; the 25 tests with the most:")
     for nodeid, secs in sorted(_COMPILE_S.items(), key=lambda kv: -kv[1])[:25]:
         terminalreporter.write_line(f"  {secs:7.1f} s  {nodeid}")
+    terminalreporter.write_line("XLA compilations by test and function (the 40 costliest):")
+    for key, (secs, n) in sorted(_COMPILE_FN.items(), key=lambda kv: -kv[1][0])[:40]:
+        terminalreporter.write_line(f"  {secs:7.1f} s {n:3d}x  {key}")
 
 
 def pytest_unconfigure(config):

@@ -170,8 +170,9 @@ def test_batch_rows_equal_single_runs(default_sim):
              for v, r, f in [(0.5, 0.35, 5.0), (0.3, 0.1, 2.0), (0.45, 0.5, 1.0)]]
     res = default_sim.run_many(trajs)
     assert res.heightmaps.shape == (3, default_sim.layout.n_faces) and (res.on_wall > 0.999).all()
+    shapes = default_sim.common_shapes(trajs)                          # one compilation for the 3 single runs
     for k, t in enumerate(trajs):
-        out = default_sim.run(t)
+        out = default_sim.run(t, shapes)
         assert int(res.steps[k]) == int(out.n_steps)
         for name in ("mean_cm", "nstd", "coverage_1_3", "max_cm_2_3", "section_y_lo_m", "section_y_hi_m"):
             assert float(res.metrics[name][k]) == pytest.approx(float(out.metrics[name]), rel=2e-5, abs=1e-6)

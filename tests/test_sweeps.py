@@ -49,8 +49,9 @@ def test_sweep_rows_equal_single_simulations(coarse_scene, tmp_path):
     rows = _rows(str(tmp_path / "sw"))
     assert len(rows) == 8
     model = sim.layout.model.as_dict()
+    shapes = sim.common_shapes(grid.trajectories(defn))          # one compilation for every single run
     for t in grid.trajectories(defn)[::3]:
-        out = sim.run(t)
+        out = sim.run(t, shapes)
         row = rows[dataset.run_id(t, coarse_scene.mesh_sha256, model)]
         assert row["steps"] == int(out.n_steps)
         for name in dataset.METRIC_COLUMNS + ("projection_time_s", "section_width_m"):
@@ -82,7 +83,8 @@ def _assert_lining_columns(sim, defn, rows, out_dir):
     plan = lining_plan(sim.dev, sim.layout, np.array(setup.increments), centre_m=0.0, reach_m=setup.reach_m)
     model = sim.layout.model.as_dict()
     trajs = grid.trajectories(defn)
-    h = jnp.stack([sim.run(t).heightmap for t in trajs])
+    shapes = sim.common_shapes(trajs)
+    h = jnp.stack([sim.run(t, shapes).heightmap for t in trajs])
     lin = lining_metrics(plan, h)
     best = choose_increment(lin)
     assert bool(np.all(lin["in_reach"]))

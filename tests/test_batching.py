@@ -1,0 +1,35 @@
+"""shotsim.batching: the size ladder (padded sizes, its ratio from SHOTSIM_SIZE_LADDER) and the schedulers."""
+import pytest
+
+from shotsim import batching
+
+
+def test_padded_ladder_with_explicit_ratio():
+    quarter = [batching.padded(n, multiple=256, ratio=2 ** 0.25) for n in (1, 256, 257, 305, 400, 1000, 5000)]
+    assert quarter == [256, 256, 512, 512, 512, 1024, 5888]   # 5000: 256 * 2^(18/4) = 5793 -> 23 * 256
+    assert [batching.padded(n, multiple=256, ratio=2.0) for n in (257, 513, 1025, 5000)] == [512, 1024, 2048, 8192]
+    for ratio in (2 ** 0.25, 2.0):                              # always >= n, a multiple, and on few rungs
+        sizes = {batching.padded(n, multiple=64, ratio=ratio) for n in range(1, 20000, 7)}
+        assert all(s % 64 == 0 for s in sizes)
+        assert all(batching.padded(n, multiple=64, ratio=ratio) >= n for n in range(1, 20000, 7))
+    assert len({batching.padded(n, multiple=64, ratio=2.0) for n in range(1, 20000, 7)}) < \
+        len({batching.padded(n, multiple=64, ratio=2 ** 0.25) for n in range(1, 20000, 7)})
+
+
+def test_ladder_ratio_from_the_environment(monkeypatch):
+    monkeypatch.delenv(batching.LADDER_ENV, raising=False)
+    assert batching.ladder_ratio() == batching.DEFAULT_LADDER_RATIO
+    monkeypatch.setenv(batching.LADDER_ENV, "2")
+    assert batching.ladder_ratio() == 2.0
+    assert batching.padded(300, multiple=256) == 512
+    for bad in ("1", "0.5", "x", "100"):
+        monkeypatch.setenv(batching.LADDER_ENV, bad)
+        with pytest.raises(ValueError, match="SHOTSIM_SIZE_LADDER must be a number in"):
+            batching.ladder_ratio()
+
+
+def test_lpt_and_plan_batches():
+    groups = batching.lpt([5, 4, 3, 3, 2, 1], 2)
+    loads = [sum([5, 4, 3, 3, 2, 1][i] for i in g) for g in groups]
+    assert sorted(loads) == [9, 9] and sorted(i for g in groups for i in g) == list(range(6))
+    assert batching.plan_batches([10, 1, 7, 3], max_sets=2, max_steps=12) == [[0], [2, 3], [1]]
