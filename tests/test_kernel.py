@@ -178,3 +178,21 @@ def test_batch_rows_equal_single_runs(default_sim):
             assert float(res.metrics[name][k]) == pytest.approx(float(out.metrics[name]), rel=2e-5, abs=1e-6)
         ref_max = float(np.max(out.heightmap))
         assert float(np.abs(res.heightmaps[k] - np.asarray(out.heightmap)).max()) <= 1e-4 * ref_max
+
+
+def test_column_increments_equal_row_increments_per_step(flat_scene):
+    """The kernel's column form (several steps at once, one per row, faces as 16 columns) gives each step's
+    face_increments on the same faces: the structure-of-arrays gather changes no value."""
+    from shotsim.kernel import column_increments, face_increments
+    dev, lay = prepare(flat_scene)
+    rows = np.asarray(dev.faces)
+    near = np.argsort(np.linalg.norm(rows[:, 9:12] - [1.5, 0.0, 2.1], axis=1))[:400]   # centroids near the aims
+    faces = jnp.asarray(rows[near])
+    nozzle = jnp.array([[0.0, 0.1, 2.1], [0.2, -0.3, 1.9], [0.5, 0.0, 2.4]])
+    axis = jnp.array([[1.0, 0.0, 0.0], [0.94, 0.34, 0.0], [0.98, 0.0, -0.2]])
+    axis = axis / jnp.linalg.norm(axis, axis=1, keepdims=True)
+    cols = [jnp.broadcast_to(faces[:, i], (3, faces.shape[0])) for i in range(faces.shape[1])]
+    got = np.asarray(column_increments(cols, nozzle, axis, 0.8e-3, DEFAULT_MODEL))
+    want = np.stack([np.asarray(face_increments(faces, n, a, 0.8e-3, DEFAULT_MODEL)) for n, a in zip(nozzle, axis)])
+    assert (want > 0).sum() > 300
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-7 * want.max())
