@@ -1,6 +1,6 @@
 # Two entry points: `make demo` and `make test`. Both create .venv when it is missing.
-# demo installs the package with its dependencies only; test adds the test extras (pytest, hypothesis, duckdb,
-# ray, laspy, pye57). Each install is remembered by a stamp and redone when pyproject.toml changes.
+# demo installs the package with its dependencies only; test adds the test extras (pytest, pytest-xdist,
+# hypothesis, duckdb, ray, laspy, pye57). Each install is remembered by a stamp and redone when pyproject.toml changes.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -22,8 +22,12 @@ $(TEST_STAMP): $(DEMO_STAMP)
 demo: $(DEMO_STAMP)
 	$(BIN)/python -m shotsim_cli.demo
 
+# the suite runs in TEST_WORKERS processes (pytest-xdist), one test file per worker at a time (module fixtures
+# and compiled kernels stay in one process; the compilation cache in tests/conftest.py is shared by all)
+TEST_WORKERS ?= 2
+
 test: $(TEST_STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 bench: $(DEMO_STAMP)
 	$(BIN)/python bench/kernel.py

@@ -107,15 +107,16 @@ def _side(m: dict, lining: dict, increment: float) -> dict:
             "lining": dict(lining, increment_m=increment, advance_m_per_min=float(advance_m_per_min(increment, t)))}
 
 
-def evaluate(sim, row: dict, goal, *, plan_kw=None) -> dict:
+def evaluate(sim, row: dict, goal, *, plan_kw=None, shapes=None) -> dict:
     """One candidate: plan, execute, deposit and measure it. Returns {run_id, params, increment_m,
     planned, executed (each: projection_time_s, section {"1/3", "2/3", "3/3"}, section_width_m, lining),
     plan {targets, roll_deg, joint_fallbacks, robot_time_s}, seconds, rows {planned, executed} (the row
-    with that side's metric columns, for ranking)}."""
+    with that side's metric columns, for ranking)}. shapes: the planned run's sizes (shared_shapes), default
+    its own."""
     t0 = time.perf_counter()
     traj = analysis.trajectory_of(row)
     plan = plan_set(sim.scene, traj, **(plan_kw or {}))
-    out = sim.run(traj)
+    out = sim.run(traj, shapes)
     h_p = np.asarray(out.heightmap, np.float32)
     m_p = {k: float(v) for k, v in out.metrics.items()}
     h_e, m_e, run = execute_plan(sim, traj, plan)
@@ -128,6 +129,26 @@ def evaluate(sim, row: dict, goal, *, plan_kw=None) -> dict:
                      "joint_fallbacks": int(m_e["joint_fallbacks"]), "robot_time_s": float(m_e["robot_time_s"])},
             "seconds": time.perf_counter() - t0,
             "rows": {"planned": _flat_row(row, m_p, lin_p, inc), "executed": _flat_row(row, m_e, lin_e, inc)}}
+
+
+def shared_shapes(sim, trajs) -> list:
+    """One shotsim Shapes per trajectory, shared by all sets of one path type and points per circle, so
+    that the K planned runs compile once per kind, not once per set (None where a kind cannot be sized:
+    its sets then size themselves and report their own error)."""
+    from shotsim import ParamError
+
+    kinds: dict = {}
+    for i, t in enumerate(trajs):
+        kinds.setdefault((t.path, int(t.points_per_circle)), []).append(i)
+    out = [None] * len(trajs)
+    for idx in kinds.values():
+        try:
+            common = sim.common_shapes([trajs[i] for i in idx])
+        except ParamError:
+            continue
+        for i in idx:
+            out[i] = common
+    return out
 
 
 def choose(table: pa.Table, goal, k: int, *, scene=None, say=None, plan_kw=None) -> dict:
@@ -152,9 +173,10 @@ def choose(table: pa.Table, goal, k: int, *, scene=None, say=None, plan_kw=None)
     from planner.search import NoSolution
 
     cands, kept, skipped = [], [], []
+    shapes = shared_shapes(sim, [analysis.trajectory_of(r) for r in rows])
     for i, row in enumerate(rows):
         try:
-            c = evaluate(sim, row, goal, plan_kw=plan_kw)
+            c = evaluate(sim, row, goal, plan_kw=plan_kw, shapes=shapes[i])
         except NoSolution as e:
             skipped.append({"run_id": row.get("run_id"), "planned_rank": i + 1, "reason": str(e)})
             say(f"candidate {i + 1}/{len(rows)} {row.get('run_id')}: cannot be planned ({e})")

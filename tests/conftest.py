@@ -10,6 +10,9 @@
 - A coarser size ladder (SHOTSIM_SIZE_LADDER=2, shotsim.batching.ladder_ratio; the default is 2^(1/4)): the
   tests' many small sets of different lengths then land on fewer padded shapes, so fewer compilations. The
   ladder itself is tested with explicit ratios; results never depend on it (padding is masked).
+- Test files in the order HEAVY_FIRST (the slowest files first, then the rest as collected): `make test`
+  runs them on 2 workers, a file at a time each (pytest-xdist --dist loadfile), and longest-first keeps one
+  worker from finishing a heavy file alone at the end.
 - SHOTSIM_TEST_COMPILE_REPORT=1 prints, after the run, the tests that spent the most time compiling
   (tracing + lowering + XLA, from jax.monitoring events), to see where the suite's time goes.
 """
@@ -35,6 +38,18 @@ _COMPILE_FN = defaultdict(lambda: [0.0, 0])   # "test nodeid | jit(fun)" -> [XLA
 _CURRENT = ["(collection)"]
 _COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
                    "/jax/core/compile/backend_compile_duration")
+
+
+# measured with --durations on the 2-core machine (see BENCHMARKS.md "Test suite"), slowest first
+HEAVY_FIRST = ("test_grad_sweep.py", "test_objective.py", "test_lining_objective.py", "test_offset.py",
+               "test_sweeps.py", "test_ray_backend.py", "test_lining.py", "test_kernel.py", "test_executable.py",
+               "test_results_cli.py", "test_report_html.py", "test_lining_cli.py", "test_paths_metrics.py",
+               "test_device.py", "test_cli.py", "test_examples.py", "test_zones.py", "test_compile_cache.py")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
+    items.sort(key=lambda it: rank.get(os.path.basename(str(it.path)), len(rank)))   # stable: order kept within
 
 
 def pytest_configure(config):
