@@ -14,7 +14,7 @@
 #
 # Environment: PYTHON (the node's python with its CUDA jax; default python3), GPU_BENCH_PY (wheels: target
 # python version, default this python's, e.g. 3.11), GPU_BENCH_PLATFORM (default manylinux2014_x86_64),
-# SHOTSIM_GPU_BENCH_QUICK=1 (a test of this script on any machine: small batches, an 8-set grid instead of
+# SHOTSIM_GPU_BENCH_QUICK=1 (a test of this script on any machine: small batches, examples/grid.toml (4 sets) instead of
 # table1, DIR/quick-scene.npz if present), GPU_BENCH_SCENE (a scene .npz instead of DIR's).
 set -euo pipefail
 
@@ -53,15 +53,6 @@ install() {
     echo "$site"
 }
 
-QUICK_GRID='path = "straight-circles"
-[fixed]
-dt = 0.2
-points_per_circle = 8
-[vary]
-speed = [0.4, 0.5]
-radius = [0.2, 0.3]
-frequency = [2, 3]
-'
 
 run() {
     "$PY" -c "import jax" || { echo "gpu.sh: error: $PY has no jax (install the node's CUDA jax first)" >&2; exit 2; }
@@ -75,9 +66,8 @@ if jax.default_backend() == 'gpu' and (0, 10, 2) <= v < (0, 11, 1):
     kargs=() sargs=(--preset table1 --sample 2) label=table1
     if [ "${SHOTSIM_GPU_BENCH_QUICK:-0}" != "0" ]; then
         [ -z "${GPU_BENCH_SCENE:-}" ] && [ -f "$DIR/quick-scene.npz" ] && scene="$DIR/quick-scene.npz"
-        printf '%s' "$QUICK_GRID" > "$DIR/quick-grid.toml"
         kargs=(--batch 4 --numpy-steps 2 --dense-steps 4 --repeats 1)
-        sargs=(--grid "$DIR/quick-grid.toml" --sample 1) label="quick (8 sets)"
+        sargs=(--grid "$ROOT/examples/grid.toml" --sample 1) label="quick (examples/grid.toml, 4 sets)"
     fi
     [ -f "$scene" ] || { echo "gpu.sh: error: no scene file $scene (run 'bench/gpu.sh wheels' first)" >&2; exit 2; }
     log="$DIR/last-run"

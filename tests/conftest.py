@@ -40,11 +40,13 @@ _COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/
                    "/jax/core/compile/backend_compile_duration")
 
 
-# measured with --durations on the 2-core machine (see BENCHMARKS.md "Test suite"), slowest first
-HEAVY_FIRST = ("test_grad_sweep.py", "test_objective.py", "test_lining_objective.py", "test_offset.py",
-               "test_sweeps.py", "test_ray_backend.py", "test_lining.py", "test_kernel.py", "test_executable.py",
-               "test_results_cli.py", "test_report_html.py", "test_lining_cli.py", "test_paths_metrics.py",
-               "test_device.py", "test_cli.py", "test_examples.py", "test_zones.py", "test_compile_cache.py")
+# per-file sums of --durations=0 under `make test` on the 2-core machine (BENCHMARKS.md "Test suite"),
+# slowest first: 90 s test_objective ... 10 s test_view; the other files take under 10 s each
+HEAVY_FIRST = ("test_objective.py", "test_kernel.py", "test_lining_objective.py", "test_sweeps.py",
+               "test_grad_sweep.py", "test_ray_backend.py", "test_lining.py", "test_offset.py",
+               "test_paths_metrics.py", "test_results_cli.py", "test_report_html.py", "test_executable.py",
+               "test_cli.py", "test_examples.py", "test_device.py", "test_lining_cli.py", "test_compile_cache.py",
+               "test_sweep_cli.py", "test_zones.py", "test_scene_build.py", "test_emulator.py", "test_view.py")
 
 
 def pytest_collection_modifyitems(session, config, items):

@@ -168,7 +168,7 @@ def test_gpu_script_runs_end_to_end_on_cpu(tmp_path):
     rows = dict(line.strip("|").split("|")[:2] for line in table[2:] if line.startswith("|"))
     rows = {k.strip(): v.strip() for k, v in rows.items()}
     assert rows["card"].startswith("cpu") and rows["jax"] == __import__("jax").__version__
-    assert int(rows["steps_per_s_batch"]) > 0 and rows["sweep sets"] == "8"
-    assert rows["sweep grid"] == "quick (8 sets)" and float(rows["sweep wall s"]) > 0
+    assert int(rows["steps_per_s_batch"]) > 0 and rows["sweep sets"] == "4"
+    assert rows["sweep grid"] == "quick (examples/grid.toml, 4 sets)" and float(rows["sweep wall s"]) > 0
     site = [d for d in os.listdir(tmp_path) if d.startswith("site-py")]
     assert len(site) == 1 and (tmp_path / site[0] / "gpu_bench_probe.py").exists()
