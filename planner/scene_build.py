@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 
 from planner import tunnel
 from planner.mesh_io import load_mesh, orient_inward, save_mesh, section_centroid_xz
+from shotsim.compile_cache import project_cache_dir
 from shotsim.scene import SCENE_FORMAT, THETA_SEAM, Scene, SceneError, load_scene, save_scene
 
 log = logging.getLogger(__name__)
@@ -185,8 +186,9 @@ def scene_from_mesh_file(path, units: str = "m", **kw) -> Scene:
 
 
 def cache_dir() -> str:
-    """SHOTSIM_CACHE, or ~/.cache/shotsim."""
-    return os.environ.get("SHOTSIM_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "shotsim")
+    """SHOTSIM_CACHE, or ~/.cache/shotsim (shotsim.compile_cache.project_cache_dir: one rule for the scenes
+    and the compiled kernels)."""
+    return project_cache_dir()
 
 
 def _default_key() -> str:

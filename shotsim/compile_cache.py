@@ -27,6 +27,11 @@ MAX_SIZE_BYTES = 1 << 30
 OPT_OUT_ENV = "SHOTSIM_NO_COMPILE_CACHE"
 
 
+def project_cache_dir() -> str:
+    """The project's cache directory (scenes, compiled kernels): SHOTSIM_CACHE, or ~/.cache/shotsim."""
+    return os.environ.get("SHOTSIM_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "shotsim")
+
+
 def disabled() -> bool:
     """True when the user opted out (SHOTSIM_NO_COMPILE_CACHE set to anything but "" or "0")."""
     return os.environ.get(OPT_OUT_ENV, "") not in ("", "0")

@@ -196,10 +196,10 @@ def guarded(fn, *a, **kw) -> int:
 
 def enable_compile_cache() -> None:
     """JAX's persistent compilation cache under the project cache directory (SHOTSIM_CACHE, or
-    ~/.cache/shotsim: planner.scene_build.cache_dir's rule, not imported here to keep start-up light).
-    Only sets JAX_* environment variables when jax is not loaded yet; SHOTSIM_NO_COMPILE_CACHE=1 opts out."""
-    from shotsim.compile_cache import enable
-    enable(os.environ.get("SHOTSIM_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "shotsim"))
+    ~/.cache/shotsim). Only sets JAX_* environment variables when jax is not loaded yet;
+    SHOTSIM_NO_COMPILE_CACHE=1 opts out."""
+    from shotsim.compile_cache import enable, project_cache_dir
+    enable(project_cache_dir())
 
 
 def use_all_cores() -> None:

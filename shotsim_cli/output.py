@@ -10,7 +10,7 @@ progress bars of long runs.
   SHOTSIM_PROGRESS=1) into a log file; never under -q or --json. On a terminal it is redrawn at most every
   0.5 s, into a file every 30 s at most.
 
-Nothing heavy is imported here (tqdm only when a bar is drawn).
+Nothing heavy is imported here (tqdm only when a bar is asked for).
 """
 from __future__ import annotations
 
@@ -101,41 +101,15 @@ def progress_enabled(args, stream=None) -> bool:
     return bool(getattr(s, "isatty", lambda: False)())
 
 
-class NoBar:
-    """The bar when none is drawn: accepts tqdm's calls and does nothing."""
-    n = 0
-    total = None
-
-    def update(self, n=1):
-        return None
-
-    def set_postfix_str(self, s="", refresh=True):
-        return None
-
-    def set_description_str(self, s="", refresh=True):
-        return None
-
-    def refresh(self):
-        return None
-
-    def close(self):
-        return None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-
 def bar(args, total: int | None, desc: str, unit: str, *, stream=None, **kw):
-    """A tqdm bar of `total` `unit`s (None: unknown, a counter) on stderr when progress_enabled(args), else
-    a NoBar. Close it (or use it as a context manager) before the command's last lines."""
-    s = stream or sys.stderr
-    if not progress_enabled(args, s):
-        return NoBar()
+    """A tqdm bar of `total` `unit`s (None: unknown, a counter) on stderr, drawn when progress_enabled(args)
+    (else tqdm's disabled bar: `bar.disable`, every call a no-op). Close it (or use it as a context manager)
+    before the command's last lines."""
     from tqdm import tqdm
 
+    s = stream or sys.stderr
+    if not progress_enabled(args, s):
+        return tqdm(total=total, disable=True)
     tty = bool(getattr(s, "isatty", lambda: False)())
     kw.setdefault("mininterval", BAR_MININTERVAL_TTY_S if tty else BAR_MININTERVAL_LOG_S)
     return tqdm(total=total, desc=desc, unit=unit, file=s, dynamic_ncols=tty, ascii=not tty, **kw)
@@ -143,7 +117,7 @@ def bar(args, total: int | None, desc: str, unit: str, *, stream=None, **kw):
 
 def set_bar(b, n: int, total: int | None = None, postfix: str | None = None) -> None:
     """Move bar b to n (of total, when known now), with a postfix; redraws as tqdm's mininterval allows."""
-    if isinstance(b, NoBar):
+    if b.disable:
         return
     if total is not None and b.total != total:
         b.total = total

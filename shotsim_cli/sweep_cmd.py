@@ -283,7 +283,7 @@ def run_grad_cmd(args) -> int:
 
 def _grad_iter(bar, say, steps: int, it: int, J) -> None:
     """run_grad's on_iter: the bar over iterations, and (without a bar) one line per iteration."""
-    if isinstance(bar, output.NoBar):
+    if bar.disable:
         say(f"iter     {it + 1:3d}/{steps}: objective best {J.min():.4f}, mean {J.mean():.4f}")
     else:
         output.set_bar(bar, it + 1, postfix=f"best {J.min():.4f}")

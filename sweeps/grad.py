@@ -334,9 +334,8 @@ def phase_nstd(sim, trajs, n_phases: int):
     from shotsim import stack_arrays
     from shotsim.objective import phase_metrics
 
-    shapes = sim.measure(trajs)
-    nv, ns = max(s.n_vertices for s in shapes), max(s.n_steps for s in shapes)
-    spec = sim.spec(trajs[0], n_vertices=nv, n_steps=ns, n_phases=n_phases)
+    common = sim.common_shapes(trajs)
+    spec = sim.spec(trajs[0], n_vertices=common.n_vertices, n_steps=common.n_steps, n_phases=n_phases)
     m = phase_metrics(sim.dev, stack_arrays(trajs), spec)
     return np.asarray(m["nstd"], np.float64)
 

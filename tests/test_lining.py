@@ -38,7 +38,6 @@ def _half_width_bound(t) -> float:
 def runs(default_sim):
     """{name: (single (nf,) float64, exact run (nf,) float64, Δy, n_sections)}, sorted face order."""
     from shotsim import Trajectory
-    from shotsim.simulate import Shapes
 
     sim = default_sim
     plans = {}
@@ -49,8 +48,7 @@ def runs(default_sim):
     out = {}
     for path in {kw["path"] for kw, _ in SETS.values()}:
         names = [n for n, (kw, _) in SETS.items() if kw["path"] == path]
-        shapes = sim.measure([t for n in names for t in plans[n][2]])
-        common = Shapes(max(s.n_vertices for s in shapes), max(s.n_steps for s in shapes), 0)
+        common = sim.common_shapes([t for n in names for t in plans[n][2]])
         for n in names:
             d, K, trajs = plans[n]
             hs = np.stack([np.asarray(sim.run(t, common).heightmap, np.float64) for t in trajs])

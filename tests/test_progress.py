@@ -25,14 +25,14 @@ def ns(**kw):
 def test_bar_drawn_into_a_file_only_when_forced(monkeypatch):
     monkeypatch.delenv(output.PROGRESS_ENV, raising=False)
     s = io.StringIO()
-    assert isinstance(output.bar(ns(), 5, "t", "x", stream=s), output.NoBar)      # not a terminal: nothing
+    assert output.bar(ns(), 5, "t", "x", stream=s).disable      # not a terminal: nothing
     with output.bar(ns(progress=True), 5, "sweep", "set", stream=s, mininterval=0) as b:
         for i in range(5):
             output.set_bar(b, i + 1, postfix=f"step {i + 1}")
     text = s.getvalue()
     assert "sweep: 100%" in text and "5/5" in text and "step 5" in text
     monkeypatch.setenv(output.PROGRESS_ENV, "1")                                  # the variable forces it too
-    assert not isinstance(output.bar(ns(), 5, "t", "x", stream=io.StringIO()), output.NoBar)
+    assert not output.bar(ns(), 5, "t", "x", stream=io.StringIO()).disable
 
 
 @pytest.mark.parametrize("flags", [dict(quiet=True), dict(json=True), dict(quiet=True, progress=True),
@@ -41,7 +41,7 @@ def test_bar_silent_under_quiet_and_json(flags, monkeypatch):
     monkeypatch.setenv(output.PROGRESS_ENV, "1")
     s = Tty()
     b = output.bar(ns(**flags), 3, "t", "x", stream=s)
-    assert isinstance(b, output.NoBar)
+    assert b.disable
     output.set_bar(b, 3, postfix="done")
     b.close()
     assert s.getvalue() == ""
