@@ -1,9 +1,15 @@
 """shotsim core: the spray deposition model as jitted, vmapped JAX kernels (imports only jax and numpy).
 
 The public names below load on first use (module __getattr__), so `import shotsim` (and a command line that
-never simulates) does not import jax; `from shotsim import Simulator` works as before.
+never simulates) does not import jax; `from shotsim import Simulator` works as before. Importing shotsim sets
+its XLA compiler options (shotsim.xla_options: before jax's first computation, so that every process compiles
+the same code).
 """
 import importlib
+
+from shotsim import xla_options
+
+xla_options.apply()
 
 __version__ = "0.1.0"
 

@@ -43,39 +43,52 @@ def _tri_area(a, b, c):
     return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=-1)
 
 
-def step_increment(vertices, faces, tcp, axis, volume, model: SprayModel = DEFAULT_MODEL):
-    """Thickness added to every face (nf,) m by one step at TCP `tcp` (3,) with attack axis `axis` (3,)
-    spraying `volume` m^3."""
-    tri = vertices[faces]                                    # (nf, 3, 3)
+def face_geometry(vertices, faces):
+    """The step-invariant geometry of the faces: (tri (nf, 3, 3) m, centroid (nf, 3) m, inward unit normal
+    n_in (nf, 3), area a_c (nf,) m^2), float64. `deposit` computes it once for all its steps."""
+    tri = np.asarray(vertices, np.float64)[faces]
     centroid = tri.mean(axis=1)
     n_in = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     a_c = 0.5 * np.linalg.norm(n_in, axis=1)
-    n_in = n_in / (2 * a_c[:, None])
+    return tri, centroid, n_in / (2 * a_c[:, None]), a_c
+
+
+def step_increment(vertices, faces, tcp, axis, volume, model: SprayModel = DEFAULT_MODEL, geometry=None):
+    """Thickness added to every face (nf,) m by one step at TCP `tcp` (3,) with attack axis `axis` (3,)
+    spraying `volume` m^3 (geometry: face_geometry(vertices, faces), computed here when None).
+
+    Every face gets alpha; only those with a positive thickness(alpha) (inside the cone, alpha < ~8.88 deg)
+    go on to the projection and rebound, since the others' increment is thickness 0 times finite factors:
+    the result is the same as computing all of it for every face."""
+    tri, centroid, n_in, a_c = face_geometry(vertices, faces) if geometry is None else geometry
     z = axis / np.linalg.norm(axis)
     nozzle = tcp - model.nozzle_distance * z
     d = centroid - nozzle
-    alpha = np.degrees(_angle(z[None], d))
-    beta = _angle(-n_in, d)
+    thick = thickness_cm(np.degrees(_angle(z[None], d)), model)
+    out = np.zeros(len(centroid))
+    sel = np.flatnonzero(thick > 0)
+    d, n_s = d[sel], n_in[sel]
+    beta = _angle(-n_s, d)
     # project each vertex onto the cone base plane (normal z at distance h from the nozzle)
-    w = tri - nozzle
+    w = tri[sel] - nozzle
     wz = w @ z
     in_front = np.all(wz > 1e-6, axis=1) & (beta < np.pi / 2)
     with np.errstate(divide="ignore", invalid="ignore"):
         q = nozzle + w * (model.nozzle_distance / wz)[..., None]
         a_s = _tri_area(q[:, 0], q[:, 1], q[:, 2])
-    dh = (a_s / a_c) * thickness_cm(alpha, model) * 0.01 * (1 - rebound(beta, n_in, model)) \
-        * volume / model.reference_volume_m3
-    return np.where(in_front, dh, 0.0)
+    dh = (a_s / a_c[sel]) * thick[sel] * 0.01 * (1 - rebound(beta, n_s, model)) * volume / model.reference_volume_m3
+    out[sel] = np.where(in_front, dh, 0.0)
+    return out
 
 
 def deposit(vertices, faces, tcp, axis, volume, model: SprayModel = DEFAULT_MODEL):
     """Heightmap (nf,) m in mesh face order: the sum of step_increment over steps tcp (T, 3),
     axis (T, 3), volume (T,) m^3."""
-    vertices = np.asarray(vertices, np.float64)
+    geometry = face_geometry(vertices, faces)
     h = np.zeros(len(faces))
     for p, a, v in zip(np.asarray(tcp, np.float64), np.asarray(axis, np.float64), np.asarray(volume, np.float64)):
         if v != 0.0:
-            h += step_increment(vertices, faces, p, a, v, model)
+            h += step_increment(vertices, faces, p, a, v, model, geometry)
     return h
 
 
