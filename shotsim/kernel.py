@@ -1,7 +1,8 @@
 """The deposition kernel (docs/design.md §4.3-4.8): per step a fixed-size candidate set of faces around the aim point
 (a window over the chart buckets, `Layout.n_slots` faces, not the mesh), gather, compute, scatter-add, in
 chunks of steps so memory stays O(chunk * slots) however long the path is. Float32. The faces are gathered
-as 16 columns (structure of arrays), not as (S, 16) rows: BENCHMARKS.md "Where the kernel's time goes".
+as 16 columns (structure of arrays), not as (S, 16) rows, and each window row (consecutive sorted faces) is
+gathered and scattered as one slice, not face by face: BENCHMARKS.md "Where the kernel's time goes".
 """
 from __future__ import annotations
 
@@ -72,28 +73,61 @@ def column_increments(cols, nozzle, axis, volume, model, smooth_cm: float = 0.0)
     return jnp.where(ahead, dh, 0.0)
 
 
-def candidate_slots(dev, lay, theta, y):
-    """Sorted-face indices (S,) and validity (S,) of the window around chart point (theta, y) (the grid
-    origins are dev's traced scalars; lay gives the static window shape)."""
+def window_rows(dev, lay, theta, y):
+    """The window around chart point (theta, y) as its rows: first sorted face (R,) int32 of each row and its
+    count of real faces (R,) int32 (0 for a row off the bucket grid); row k's candidates are faces
+    start[k] .. start[k] + count[k] - 1, count[k] <= lay.row_slots[k]. The grid origins are dev's traced
+    scalars; lay gives the static window shape (R = len(lay.row_half))."""
     ft = jnp.clip((theta - dev.chart_theta0) / dev.chart_dtheta, 0.0, dev.chart_n_theta - 1.001)
     k0 = jnp.floor(ft).astype(jnp.int32)
     s = dev.row_arc[k0] + (ft - k0) * (dev.row_arc[k0 + 1] - dev.row_arc[k0])
     i = jnp.floor((s - dev.bucket_s0) / lay.bucket_ds).astype(jnp.int32)
     j = jnp.floor((y - dev.bucket_y0) / lay.bucket_dy).astype(jnp.int32)
     reach = lay.row_reach
-    idx, ok = [], []
-    for k, (half, slots) in enumerate(zip(lay.row_half, lay.row_slots)):
+    starts, counts = [], []
+    for k, half in enumerate(lay.row_half):
         row = i + (k - reach)
-        row_ok = (row >= 0) & (row < lay.n_tb)
+        row_ok = (row >= 0) & (row < lay.n_tb) & (j + half >= 0) & (j - half < lay.n_yb)
         base = jnp.clip(row, 0, lay.n_tb - 1) * lay.n_yb
         start = dev.row_offsets[base + jnp.clip(j - half, 0, lay.n_yb - 1)]
         end = dev.row_offsets[base + jnp.clip(j + half, 0, lay.n_yb - 1) + 1]
-        cand = start + jnp.arange(slots, dtype=jnp.int32)
+        starts.append(start)
+        counts.append(jnp.where(row_ok, end - start, 0))
+    return jnp.stack(starts), jnp.stack(counts)
+
+
+def candidate_slots(dev, lay, theta, y):
+    """Sorted-face indices (S,) and validity (S,) of the window around chart point (theta, y): window_rows
+    expanded into lay.n_slots slots (row k: lay.row_slots[k] of them)."""
+    starts, counts = window_rows(dev, lay, theta, y)
+    idx, ok = [], []
+    for k, slots in enumerate(lay.row_slots):
+        cand = starts[k] + jnp.arange(slots, dtype=jnp.int32)
         idx.append(cand)
-        ok.append(row_ok & (cand < end) & (j + half >= 0) & (j - half < lay.n_yb))
+        ok.append(jnp.arange(slots) < counts[k])
     idx = jnp.concatenate(idx)
     ok = jnp.concatenate(ok)
     return jnp.where(ok, idx, 0), ok
+
+
+def _row_groups(lay) -> dict:
+    """Window rows grouped by their slot count: {slots: (row, ...)} (static)."""
+    groups = {}
+    for r, w in enumerate(lay.row_slots):
+        groups.setdefault(w, []).append(r)
+    return {w: tuple(rows) for w, rows in groups.items()}
+
+
+def _row_slices(columns, starts, counts, width: int, nf: int):
+    """Gather rows of `width` consecutive faces: columns (C, nf); starts, counts (chunk, r). Returns the
+    columns' slices, C arrays (chunk, r, width), the slice starts (chunk, r) (clamped to nf - width so a
+    slice stays inside the array) and the mask (chunk, r, width) of the slots that are real candidates."""
+    first = jnp.minimum(starts, nf - width)
+    shift = (starts - first)[..., None]
+    slot = jnp.arange(width)
+    mask = (slot >= shift) & (slot < shift + counts[..., None])
+    take = jax.vmap(jax.vmap(lambda c, s0: jax.lax.dynamic_slice(c, (s0,), (width,)), (None, 0)), (None, 0))
+    return [take(c, first) for c in columns], first, mask
 
 
 def _chunked(chunk, tcp, axis, volume, *rest):
@@ -127,18 +161,24 @@ def deposit_steps(dev, lay, tcp, axis, volumes, owner=None, n_sets: int = 1, *, 
     owner = jnp.zeros(tcp.shape[0], jnp.int32) if owner is None else owner
     xs = _chunked(chunk, tcp, axis, vols / m.reference_volume_m3, owner)
 
-    columns = dev.faces.T                  # (16, nf): each column gathers into a contiguous (chunk, S) array
+    columns = dev.faces.T                  # (16, nf): each column gathers into contiguous row slices
+    groups = _row_groups(lay)
+    dnums = jax.lax.ScatterDimensionNumbers(update_window_dims=(1,), inserted_window_dims=(),
+                                            scatter_dims_to_operand_dims=(0,))
 
     def body(h, x):
         p, a, k, o = x
         theta, y = chart_coords(dev, lay, p)
-        idx, ok = jax.vmap(lambda t, yy: candidate_slots(dev, lay, t, yy))(theta, y)   # (chunk, S)
-        dh = column_increments([c[idx] for c in columns], p - m.nozzle_distance * a, a, m.reference_volume_m3,
-                               m, smooth_cm)
-        dh = jnp.where(ok, dh, 0.0)
-        inc = dh[:, None, :] * k[:, :, None]                              # (chunk, K, S)
-        flat = ((o[:, None] * K + jnp.arange(K))[:, :, None] * nf + idx[:, None, :]).reshape(-1)
-        return h.at[flat].add(inc.reshape(-1), mode="drop"), None
+        starts, counts = jax.vmap(lambda t, yy: window_rows(dev, lay, t, yy))(theta, y)   # (chunk, R)
+        nozzle, axes = (p - m.nozzle_distance * a)[:, None, :], a[:, None, :]
+        for w, rows in groups.items():
+            cols, first, mask = _row_slices(columns, starts[:, rows], counts[:, rows], w, nf)
+            dh = column_increments(cols, nozzle, axes, m.reference_volume_m3, m, smooth_cm)  # (chunk, r, w)
+            inc = jnp.where(mask, dh, 0.0)[:, None] * k[:, :, None, None]                      # (chunk, K, r, w)
+            base = ((o[:, None] * K + jnp.arange(K))[:, :, None] * nf + first[:, None, :]).reshape(-1, 1)
+            h = jax.lax.scatter_add(h, base, inc.reshape(-1, w), dnums,
+                                    mode=jax.lax.GatherScatterMode.FILL_OR_DROP)
+        return h, None
 
     body = jax.checkpoint(body) if remat else body
     h0 = jnp.zeros(n_sets * K * nf, jnp.result_type(tcp.dtype, vols.dtype))
