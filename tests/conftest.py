@@ -13,8 +13,8 @@
 - One thread of LLVM code generation per XLA compilation (`--xla_cpu_parallel_codegen_split_count=1` in
   XLA_FLAGS, see below), since two workers already fill the two cores.
 - Test files in the order HEAVY_FIRST (the slowest files first, then the rest as collected): `make test`
-  runs them on 2 workers, a file at a time each (pytest-xdist --dist loadfile), and longest-first keeps one
-  worker from finishing a heavy file alone at the end.
+  runs them on 2 workers, a file at a time each (pytest-xdist --dist loadfile --no-loadscope-reorder, so that
+  xdist keeps this order), and longest-first keeps one worker from finishing a heavy file alone at the end.
 - SHOTSIM_TEST_COMPILE_REPORT=1 prints, after the run, the tests that spent the most time compiling
   (tracing + lowering + XLA, from jax.monitoring events), to see where the suite's time goes.
 """
@@ -47,15 +47,16 @@ _COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/
                    "/jax/core/compile/backend_compile_duration")
 
 
-# per-file sums of --durations=0 under `make test` on the 2-core machine (BENCHMARKS.md "Test suite"),
-# slowest first: 90 s test_objective ... 10 s test_view; the other files take under 10 s each (issue 16's
-# test_schedule_sweep, test_schedule: by their user CPU, 92 s and ~110 s, measured alone)
-HEAVY_FIRST = ("test_schedule_sweep.py", "test_objective.py", "test_lining_objective.py", "test_schedule.py",
-               "test_kernel.py", "test_sweeps.py",
-               "test_grad_sweep.py", "test_ray_backend.py", "test_lining.py", "test_offset.py",
-               "test_paths_metrics.py", "test_results_cli.py", "test_report_html.py", "test_executable.py",
-               "test_cli.py", "test_examples.py", "test_device.py", "test_lining_cli.py", "test_compile_cache.py",
-               "test_sweep_cli.py", "test_zones.py", "test_scene_build.py", "test_emulator.py", "test_view.py")
+# per-file wall times (first test's start to last test's end, one worker each) of a `make test` run on the 2-core
+# machine with the classic XLA:CPU emitters (2026-12-16, BENCHMARKS.md "Test suite"), longest first: 116 s
+# test_grad_sweep ... 11 s test_offset; the other files take under 11 s each. The Makefile passes
+# --no-loadscope-reorder: pytest-xdist would otherwise send the files with the MOST TESTS first (test_cli.py's
+# many quick cases) and leave the heaviest for the end.
+HEAVY_FIRST = ("test_grad_sweep.py", "test_ray_backend.py", "test_schedule_sweep.py", "test_lining_objective.py",
+               "test_sweeps.py", "test_objective.py", "test_results_cli.py", "test_kernel.py", "test_examples.py",
+               "test_compile_cache.py", "test_lining.py", "test_cli.py", "test_paths_metrics.py", "test_schedule.py",
+               "test_report_html.py", "test_executable.py", "test_view.py", "test_cli_style.py", "test_sweep_cli.py",
+               "test_lining_cli.py", "test_scene_build.py", "test_device.py", "test_offset.py", "test_emulator.py")
 
 
 def pytest_collection_modifyitems(session, config, items):
