@@ -37,9 +37,11 @@ def _arrays(trajs, dtype):
 
 
 def _value_and_grad(sim, plan, nv, ns, dev, traj):
+    """The vmapped objective's (value, aux) and its (value, aux), gradient, jitted: the finite differences need
+    only values, so only the points whose gradient is checked pay for the reverse pass."""
     ss = sim.spec(traj, n_vertices=nv, n_steps=ns)
     f = lambda t, d: lining_objective(dev, t, d, ss, SPEC, plan)
-    return jax.jit(jax.vmap(jax.value_and_grad(f, argnums=(0, 1), has_aux=True)))
+    return jax.jit(jax.vmap(f)), jax.jit(jax.vmap(jax.value_and_grad(f, argnums=(0, 1), has_aux=True)))
 
 
 def _with(t: Trajectory, name: str, delta: float) -> Trajectory:
@@ -87,27 +89,33 @@ def test_gradient_in_trajectory_and_increment_float64(sim, plan):
         batch.append(dataclasses.replace(t0, speed_knots=(1.0,) * 3))
         incs += [d0] * (len(batch) - n_fd)
         nv, ns = objective_sizes(sim.measure(batch))
-        f = _value_and_grad(sim, _f64(plan), nv, ns, _f64(sim.dev), batch[0])
-        (J, aux), (gt, gd) = f(_arrays(batch, jnp.float64), jnp.asarray(incs, jnp.float64))
+        value, value_and_grad = _value_and_grad(sim, _f64(plan), nv, ns, _f64(sim.dev), batch[0])
+        J, aux = value(_arrays(batch, jnp.float64), jnp.asarray(incs, jnp.float64))
         J = np.asarray(J)
         assert J.dtype == np.float64 and np.isfinite(J).all() and int(np.max(aux["steps"])) < ns
+        # gradients at the random points (rows 0 and n_per) and at the grid (rows n_fd..)
+        n_per = 1 + 4 * (len(NAMES) + 1)
+        rows_g = [0, n_per] + list(range(n_fd, len(batch)))
+        (Jg, _), (gt, gd) = value_and_grad(_arrays([batch[i] for i in rows_g], jnp.float64),
+                                           jnp.asarray([incs[i] for i in rows_g], jnp.float64))
+        assert np.asarray(Jg) == pytest.approx(J[rows_g], rel=1e-12)    # the same objective, with its gradient
         for leaf in jax.tree_util.tree_leaves((gt, gd)):                 # the grid too: no NaN
             assert np.isfinite(np.asarray(leaf)).all()
-        gk, gf = np.asarray(gt.speed_knots)[n_fd:], np.asarray(gt.off_speed_factor)[n_fd:]
+        gk, gf = np.asarray(gt.speed_knots)[2:], np.asarray(gt.off_speed_factor)[2:]
         assert np.abs(gk).max() > 0 and np.abs(gf).max() > 0
-        n_per = 1 + 4 * (len(NAMES) + 1)
         checked, rows = 0, []
         for n, (k, step) in enumerate(where):
             i0 = (n // (len(NAMES) + 1)) * n_per
             j = i0 + 1 + 4 * (n % (len(NAMES) + 1))
             fd1 = (J[j] - J[j + 1]) / (2 * step)
             fd2 = (J[j + 2] - J[j + 3]) / (4 * step)
+            g0 = i0 // n_per                                        # its point's row in the gradient batch
             if k == "increment":
-                ad = float(np.asarray(gd)[i0])
+                ad = float(np.asarray(gd)[g0])
             elif k.startswith("knot"):
-                ad = float(np.asarray(gt.speed_knots)[i0, int(k[4:])])
+                ad = float(np.asarray(gt.speed_knots)[g0, int(k[4:])])
             else:
-                ad = float(np.asarray(getattr(gt, k))[i0])
+                ad = float(np.asarray(getattr(gt, k))[g0])
             well = abs(fd1 - fd2) <= 1e-4 * abs(fd1) and abs(fd1) > 1e-6
             rows.append((k, ad, fd1, fd2, well))
             if well:
