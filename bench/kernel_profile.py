@@ -1,7 +1,7 @@
 """Where the culled kernel's time goes: per-phase micro-benchmarks on the default tunnel.
 
     python bench/kernel_profile.py [--sets 16] [--repeats 5]
-    python bench/kernel_profile.py --compare      # today's kernel against the row-gather kernel, alternately
+    python bench/kernel_profile.py --compare      # today's kernel against two earlier kernels, alternately
 
 Takes the flat step list of a sample of Table 1 sets (as `simulate_many` builds it: every set's steps
 concatenated, an owner index per step), then times, each on its own and jitted, over the same steps:
@@ -9,8 +9,9 @@ the whole `deposit_steps` loop, an empty loop of the same chunks, the candidate 
 gather, window + gather + face math (summed, no scatter), and the scatter-add alone (precomputed
 indices and increments). Prints ns per step and per slot. One host device (no sharding): per-core cost.
 --compare instead times `deposit_steps` against `row_kernel` (the kernel before issue 13: faces gathered
-as (S, 16) rows), alternately in one process, and prints both and their ratio (wall and CPU time: the
-machine is shared, CPU time is the steadier of the two).
+as (S, 16) rows) and the column kernel of commit 6527354 (faces gathered slot by slot as 16 columns;
+bench/kernel_variants.py), alternately in one process, and prints each and the ratios (wall and CPU time:
+the machine is shared, CPU time is the steadier of the two).
 """
 from __future__ import annotations
 
@@ -26,7 +27,8 @@ import numpy as np  # noqa: E402
 from shotsim import Simulator  # noqa: E402
 from shotsim.geometry import chart_coords  # noqa: E402
 from shotsim.kernel import candidate_slots, default_chunk, deposit_steps, face_increments  # noqa: E402
-from shotsim.kernel import STEP_CHUNK, column_increments  # noqa: E402
+from shotsim.kernel import STEP_CHUNK, column_increments, window_rows  # noqa: E402
+from shotsim.kernel import row_groups, row_slices  # noqa: E402
 
 
 def flat_steps(sim, n_sets: int, seed: int):
@@ -66,13 +68,15 @@ def row_kernel(dev, lay, tcp, axis, vol, owner, n_sets: int, chunk: int = STEP_C
 
 
 def compare(dev, lay, n_sets: int, xs, repeats: int) -> None:
-    """deposit_steps against row_kernel, alternately; prints steps/s of each and the ratio."""
+    """deposit_steps against row_kernel and the element-gather column kernel of commit 6527354, alternately;
+    prints steps/s of each and the ratios now / before."""
+    from kernel_variants import variant          # the column kernel of 6527354 (options: none)
     n = xs[0].shape[0]
-    fns = {"row gather (before)": jax.jit(lambda *x: row_kernel(dev, lay, *x, n_sets)),
+    fns = {"row gather (before 13)": jax.jit(lambda *x: row_kernel(dev, lay, *x, n_sets)),
+           "column gather (6527354)": jax.jit(lambda *x: variant(dev, lay, *x, n_sets, chunk=STEP_CHUNK, n_valid=n,
+                                                                 opt=set()).reshape(-1)),
            "deposit_steps (now)": jax.jit(lambda *x: deposit_steps(dev, lay, *x, n_sets, n_valid=n).reshape(-1))}
     outs = {k: np.asarray(f(*xs)) for k, f in fns.items()}
-    ref = outs["row gather (before)"]
-    diff = np.abs(outs["deposit_steps (now)"] - ref).max() / ref.max()
     wall, cpu = {k: np.inf for k in fns}, {k: np.inf for k in fns}
     for _ in range(repeats):
         for k, f in fns.items():
@@ -80,11 +84,11 @@ def compare(dev, lay, n_sets: int, xs, repeats: int) -> None:
             jax.block_until_ready(f(*xs))
             wall[k] = min(wall[k], time.perf_counter() - t0)
             cpu[k] = min(cpu[k], time.process_time() - c0)
+    now = "deposit_steps (now)"
     for k in fns:
-        print(f"{k:<24}{n / wall[k]:>10.0f} steps/s  {n / cpu[k]:>10.0f} steps per CPU-s")
-    b, a = fns
-    print(f"max |now - before| / max = {diff:.1e}")
-    print(f"ratio_wall={wall[b] / wall[a]:.2f} ratio_cpu={cpu[b] / cpu[a]:.2f}")
+        d = np.abs(outs[now] - outs[k]).max() / outs[k].max()
+        print(f"{k:<26}{n / wall[k]:>10.0f} steps/s  {n / cpu[k]:>10.0f} steps per CPU-s  "
+              f"now x{wall[k] / wall[now]:.2f} wall x{cpu[k] / cpu[now]:.2f} CPU  max|now - it|/max {d:.1e}")
 
 
 def best_of(fn, args, repeats: int) -> float:
@@ -142,10 +146,37 @@ def phases(dev, lay, n_sets: int, chunk: int):
             return c + jnp.sum(jnp.where(ok, dh, 0.0))
         return loop(one, 0.0, p, a)
 
+    def rows_only(p, a, v, o):
+        def one(c, p):
+            st, cnt = jax.vmap(lambda q: window_rows(dev, lay, *chart_coords(dev, lay, q)))(p)
+            return c + st + cnt
+        return loop(one, jnp.zeros((chunk, len(lay.row_half)), jnp.int32), p)
+
+    def slices(p, a, v, o, with_math):
+        """Elementwise accumulation into one (chunk, r, w) carry per row group: no reduction to time."""
+        groups = row_groups(lay)
+
+        def one(c, p, a):
+            st, cnt = jax.vmap(lambda q: window_rows(dev, lay, *chart_coords(dev, lay, q)))(p)
+            out = []
+            for acc, (w, rows) in zip(c, groups.items()):
+                cols, first, mask = row_slices(dev.faces.T, st[:, rows], cnt[:, rows], w, lay.n_faces)
+                if with_math:
+                    dh = column_increments(cols, (p - m.nozzle_distance * a)[:, None], a[:, None],
+                                           m.reference_volume_m3, m)
+                    out.append(acc + jnp.where(mask, dh, 0.0))
+                else:
+                    out.append(acc + sum(cols) + mask)
+            return tuple(out)
+        init = tuple(jnp.zeros((chunk, len(rows), w), jnp.float32) for w, rows in groups.items())
+        return loop(one, init, p, a)
+
     return {"full deposit_steps": full, "empty loop": empty, "window only": win,
             "window + row gather": gather, "window + row gather + math": math,
             "window + column gather": lambda *x: loop(lambda c, p: c + col_gather(p, 0, 0, 0), 0.0, x[0]),
-            "window + column gather + math": col_math}
+            "window + column gather + math": col_math, "window rows only": rows_only,
+            "window rows + slice gather": lambda *x: slices(*x, False),
+            "window rows + slice gather + math": lambda *x: slices(*x, True)}
 
 
 def scatter_only(dev, lay, n_sets: int, chunk: int, idx, dh, owner):
@@ -159,6 +190,26 @@ def scatter_only(dev, lay, n_sets: int, chunk: int, idx, dh, owner):
         xs = tuple(x.reshape((-1, chunk) + x.shape[1:]) for x in (idx, dh, owner))
         return jax.lax.scan(body, jnp.zeros(n_sets * nf, jnp.float32), xs)[0]
     return jax.jit(run), (idx, dh, owner)
+
+
+def slice_scatter_only(dev, lay, n_sets: int, chunk: int, starts, owner):
+    """The row-slice scatter-add alone: precomputed (N, R) row starts, increments 1e-6 into (n_sets * nf,)."""
+    nf = lay.n_faces
+    dn = jax.lax.ScatterDimensionNumbers(update_window_dims=(1,), inserted_window_dims=(),
+                                         scatter_dims_to_operand_dims=(0,))
+
+    def run(starts, owner):
+        def body(h, x):
+            st, o = x
+            for w, rows in row_groups(lay).items():
+                first = jnp.minimum(st[:, rows], nf - w)
+                base = (o[:, None] * nf + first).reshape(-1, 1)
+                h = jax.lax.scatter_add(h, base, jnp.full((base.shape[0], w), 1e-6, jnp.float32), dn,
+                                        mode=jax.lax.GatherScatterMode.FILL_OR_DROP)
+            return h, None
+        xs = tuple(x.reshape((-1, chunk) + x.shape[1:]) for x in (starts, owner))
+        return jax.lax.scan(body, jnp.zeros(n_sets * nf, jnp.float32), xs)[0]
+    return jax.jit(run), (starts, owner)
 
 
 def main(argv=None) -> int:
@@ -189,6 +240,9 @@ def main(argv=None) -> int:
     dh = jnp.where(ok, 1e-6, 0.0).astype(jnp.float32)
     fn, a = scatter_only(dev, lay, args.sets, chunk, idx, dh, xs[3])
     res["scatter only"] = best_of(fn, a, args.repeats)
+    starts = jax.jit(jax.vmap(lambda p: window_rows(dev, lay, *chart_coords(dev, lay, p))[0]))(xs[0])
+    fn, a = slice_scatter_only(dev, lay, args.sets, chunk, starts, xs[3])
+    res["row-slice scatter only"] = best_of(fn, a, args.repeats)
     print(f"{'phase':<28}{'ns/step':>10}{'ns/slot':>10}")
     for name, t in res.items():
         print(f"{name:<28}{t / n * 1e9:>10.0f}{t / n / lay.n_slots * 1e9:>10.2f}")

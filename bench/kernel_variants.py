@@ -38,6 +38,26 @@ def cheap_alpha(c2, along):
     return jnp.where(near, jnp.degrees(p), 90.0)
 
 
+def atan2_sq(y2, x):
+    """atan2(sqrt(y2), x) for y2 >= 0 with each sqrt / rsqrt / divide used once (so XLA can fuse the whole
+    math into one loop: it does not duplicate an expensive op into several fusions)."""
+    x2 = x * x
+    ygt = y2 > x2
+    m2 = jnp.where(ygt, y2, x2)
+    inv_hi = jax.lax.rsqrt(jnp.where(m2 > 0, m2, 1.0))
+    pos = y2 > 0
+    lo = jnp.where(ygt, jnp.abs(x), jnp.where(pos, jnp.sqrt(jnp.where(pos, y2, 1.0)), 0.0))
+    t = lo * inv_hi
+    big = t > 0.41421356237309503
+    t2 = jnp.where(big, (t - 1.0) / (t + 1.0), t)
+    z = t2 * t2
+    p = ((((8.05374449538e-2 * z - 1.38776856032e-1) * z + 1.99777106478e-1) * z - 3.33329491539e-1) * z
+         * t2 + t2)
+    a = jnp.where(big, p + 0.7853981633974483, p)
+    a = jnp.where(ygt, 0.5 * jnp.pi - a, a)
+    return jnp.where(x < 0, jnp.pi - a, a)
+
+
 def increments(f, nozzle, axis, volume, model, smooth_cm, opt):
     """kernel.column_increments with the options of opt (a set of names)."""
     nx_, ny_, nz_ = (nozzle[..., i, None] for i in range(3))
@@ -46,10 +66,13 @@ def increments(f, nozzle, axis, volume, model, smooth_cm, opt):
     along = dx * zx + dy * zy + dz * zz
     cx, cy, cz = dy * zz - dz * zy, dz * zx - dx * zz, dx * zy - dy * zx
     c2 = cx * cx + cy * cy + cz * cz
-    alpha = cheap_alpha(c2, along) if "alpha" in opt else jnp.degrees(atan2_nonneg(safe_sqrt(c2), along))
+    if "atan1" in opt:
+        alpha = jnp.degrees(atan2_sq(c2, along))
+    else:
+        alpha = cheap_alpha(c2, along) if "alpha" in opt else jnp.degrees(atan2_nonneg(safe_sqrt(c2), along))
     d_out = -(dx * f["nx"] + dy * f["ny"] + dz * f["nz"])
     dd = dx * dx + dy * dy + dz * dz
-    beta = atan2_nonneg(safe_sqrt(dd - d_out * d_out), d_out)
+    beta = atan2_sq(dd - d_out * d_out, d_out) if "atan1" in opt else atan2_nonneg(safe_sqrt(dd - d_out * d_out), d_out)
     if "offsets" in opt:          # vertex offsets e_i = q_i - centroid; e_2 = -(e_0 + e_1)
         e0 = f["e0x"] * zx + f["e0y"] * zy + f["e0z"] * zz
         e1 = f["e1x"] * zx + f["e1y"] * zy + f["e1z"] * zz
@@ -138,6 +161,7 @@ def slice_variant(dev, lay, tcp, axis, volumes, owner, n_sets, *, chunk, n_valid
     nfp = nf + wmax
     xs = [x.reshape((-1, chunk) + x.shape[1:]) for x in (tcp, axis, vols / m.reference_volume_m3, owner)]
     cols = {n: jnp.pad(c, (0, wmax)) for n, c in face_columns(dev, opt).items()}
+    fpad = jnp.pad(dev.faces, ((0, wmax), (0, 0)))
     groups = {}
     for r, w in enumerate(lay.row_slots):
         groups.setdefault(w, []).append(r)
@@ -154,7 +178,11 @@ def slice_variant(dev, lay, tcp, axis, volumes, owner, n_sets, *, chunk, n_valid
         for w, rows in groups.items():
             st, cnt = starts[:, rows], counts[:, rows]                                         # (chunk, r)
             take = jax.vmap(jax.vmap(lambda c, s0: jax.lax.dynamic_slice(c, (s0,), (w,)), (None, 0)), (None, 0))
-            g = {n: take(c, st) for n, c in cols.items()}                                    # (chunk, r, w)
+            if "slabs" in opt:      # one (w, 16) slab of face rows per window row, then its columns
+                slab = jax.vmap(jax.vmap(lambda s0: jax.lax.dynamic_slice(fpad, (s0, 0), (w, 16))))(st)
+                g = {n: slab[..., i] for i, n in enumerate(cols)}
+            else:
+                g = {n: take(c, st) for n, c in cols.items()}                                # (chunk, r, w)
             dh = increments(g, nozzle, a[:, None, :], m.reference_volume_m3, m, smooth_cm, opt)
             dh = jnp.where(jnp.arange(w) < cnt[..., None], dh, 0.0)
             inc = dh[:, None] * k[:, :, None, None]                                          # (chunk, K, r, w)
@@ -174,7 +202,9 @@ VARIANTS = {      # name -> (chunk, options)
     "pib_scatter": (256, {"pib_scatter"}), "barrier": (256, {"barrier"}),
     "alpha+offsets": (256, {"alpha", "offsets"}),
     "slices": (256, {"slices"}), "slices128": (128, {"slices"}), "slices512": (512, {"slices"}),
-    "slices+offsets": (256, {"slices", "offsets"}), "slices+alpha+offsets": (256, {"slices", "alpha", "offsets"}),
+    "slices+offsets": (256, {"slices", "offsets"}), "slices+alpha": (256, {"slices", "alpha"}),
+    "atan1": (256, {"slices", "atan1"}), "atan1+offsets": (256, {"slices", "atan1", "offsets"}),
+    "slabs": (256, {"slices", "slabs"}), "slabs64": (64, {"slices", "slabs"}), "slices+pib_scatter": (256, {"slices", "pib_scatter"}), "slices64": (64, {"slices"}), "slices+alpha+offsets": (256, {"slices", "alpha", "offsets"}),
 }
 
 

@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 
 from shotsim.device import FACE_COLUMNS
-from shotsim.geometry import atan2_nonneg, chart_coords, safe_sqrt
+from shotsim.geometry import chart_coords
 
 STEP_CHUNK = 256          # steps per scan iteration on CPU (cache-sized); accelerators take more at once
 ACCELERATOR_STEP_CHUNK = 4096
@@ -40,13 +40,35 @@ def face_increments(faces, nozzle, axis, volume, model, smooth_cm: float = 0.0):
                              smooth_cm)
 
 
+def atan2_sq(y2, x):
+    """atan2(sqrt(y2), x) for y2 >= 0, an angle in [0, pi] (rad): geometry.atan2_nonneg's polynomial (Cephes
+    atanf, ~1e-7 rad), written so that each sqrt, rsqrt and divide has one user. XLA does not duplicate an
+    expensive op into several fusions; with one user each, the whole face math fuses into one loop instead
+    of five (BENCHMARKS.md "Where the kernel's time goes": 1.26x on the kernel). Finite gradients at y2 = 0."""
+    x2 = x * x
+    y_big = y2 > x2                                        # sqrt(y2) > |x|: hi = sqrt(y2), lo = |x|
+    hi2 = jnp.where(y_big, y2, x2)
+    inv_hi = jax.lax.rsqrt(jnp.where(hi2 > 0, hi2, 1.0))
+    pos = y2 > 0
+    lo = jnp.where(y_big, jnp.abs(x), jnp.where(pos, jnp.sqrt(jnp.where(pos, y2, 1.0)), 0.0))
+    t = lo * inv_hi                                        # in [0, 1]
+    big = t > 0.41421356237309503                          # tan(pi/8): reduce to |t'| <= tan(pi/8)
+    t2 = jnp.where(big, (t - 1.0) / (t + 1.0), t)
+    z = t2 * t2
+    p = ((((8.05374449538e-2 * z - 1.38776856032e-1) * z + 1.99777106478e-1) * z - 3.33329491539e-1) * z
+         * t2 + t2)
+    a = jnp.where(big, p + 0.7853981633974483, p)          # atan(lo / hi) in [0, pi/4]
+    a = jnp.where(y_big, 0.5 * jnp.pi - a, a)              # in [0, pi/2]
+    return jnp.where(x < 0, jnp.pi - a, a)
+
+
 def column_increments(cols, nozzle, axis, volume, model, smooth_cm: float = 0.0):
     """`face_increments` on face columns (structure of arrays): cols is 16 arrays of one shape (..., S)
     in device.FACE_COLUMNS order; nozzle, axis: (..., 3) m / unit, broadcast against the columns' leading
     dimensions (one step per row); volume: () or (..., 1) m^3. Returns (..., S) m.
 
-    Everything is elementwise on the columns: XLA turns it into a few loop fusions over contiguous
-    arrays (no small matmuls, no strided row reads). The projected-area ratio uses an exact identity
+    Everything is elementwise on the columns: XLA turns it into one loop fusion over contiguous arrays
+    (no small matmuls, no strided row reads; atan2_sq keeps each expensive op single-use). The projected-area ratio uses an exact identity
     instead of building the projected triangle: with w_i = q_i - N and c_i = w_i . z, the triangle
     q_i' = N + w_i h / c_i has area 0.5 h^2 |det(w_0, w_1, w_2)| / (c_0 c_1 c_2), and
     det(w_0, w_1, w_2) = 2 A_C (d . n), so A_S / A_C = h^2 |d . n| / (c_0 c_1 c_2) for any planar triangle.
@@ -58,10 +80,10 @@ def column_increments(cols, nozzle, axis, volume, model, smooth_cm: float = 0.0)
     dx, dy, dz = f["cx"] - nx_, f["cy"] - ny_, f["cz"] - nz_
     along = dx * zx + dy * zy + dz * zz
     cx, cy, cz = dy * zz - dz * zy, dz * zx - dx * zz, dx * zy - dy * zx
-    alpha = jnp.degrees(atan2_nonneg(safe_sqrt(cx * cx + cy * cy + cz * cz), along))
+    alpha = jnp.degrees(atan2_sq(cx * cx + cy * cy + cz * cz, along))
     d_out = -(dx * f["nx"] + dy * f["ny"] + dz * f["nz"])   # d . n_out, > 0 when seen from the front
     dd = dx * dx + dy * dy + dz * dz
-    beta = atan2_nonneg(safe_sqrt(dd - d_out * d_out), d_out)
+    beta = atan2_sq(dd - d_out * d_out, d_out)
     n_dot_z = nx_ * zx + ny_ * zy + nz_ * zz
     c0, c1, c2 = (f[f"q{i}x"] * zx + f[f"q{i}y"] * zy + f[f"q{i}z"] * zz - n_dot_z for i in range(3))  # depths
     ahead = (c0 > 1e-6) & (c1 > 1e-6) & (c2 > 1e-6) & (d_out > 0)
@@ -110,7 +132,7 @@ def candidate_slots(dev, lay, theta, y):
     return jnp.where(ok, idx, 0), ok
 
 
-def _row_groups(lay) -> dict:
+def row_groups(lay) -> dict:
     """Window rows grouped by their slot count: {slots: (row, ...)} (static)."""
     groups = {}
     for r, w in enumerate(lay.row_slots):
@@ -118,7 +140,7 @@ def _row_groups(lay) -> dict:
     return {w: tuple(rows) for w, rows in groups.items()}
 
 
-def _row_slices(columns, starts, counts, width: int, nf: int):
+def row_slices(columns, starts, counts, width: int, nf: int):
     """Gather rows of `width` consecutive faces: columns (C, nf); starts, counts (chunk, r). Returns the
     columns' slices, C arrays (chunk, r, width), the slice starts (chunk, r) (clamped to nf - width so a
     slice stays inside the array) and the mask (chunk, r, width) of the slots that are real candidates."""
@@ -162,7 +184,7 @@ def deposit_steps(dev, lay, tcp, axis, volumes, owner=None, n_sets: int = 1, *, 
     xs = _chunked(chunk, tcp, axis, vols / m.reference_volume_m3, owner)
 
     columns = dev.faces.T                  # (16, nf): each column gathers into contiguous row slices
-    groups = _row_groups(lay)
+    groups = row_groups(lay)
     dnums = jax.lax.ScatterDimensionNumbers(update_window_dims=(1,), inserted_window_dims=(),
                                             scatter_dims_to_operand_dims=(0,))
 
@@ -172,7 +194,7 @@ def deposit_steps(dev, lay, tcp, axis, volumes, owner=None, n_sets: int = 1, *, 
         starts, counts = jax.vmap(lambda t, yy: window_rows(dev, lay, t, yy))(theta, y)   # (chunk, R)
         nozzle, axes = (p - m.nozzle_distance * a)[:, None, :], a[:, None, :]
         for w, rows in groups.items():
-            cols, first, mask = _row_slices(columns, starts[:, rows], counts[:, rows], w, nf)
+            cols, first, mask = row_slices(columns, starts[:, rows], counts[:, rows], w, nf)
             dh = column_increments(cols, nozzle, axes, m.reference_volume_m3, m, smooth_cm)  # (chunk, r, w)
             inc = jnp.where(mask, dh, 0.0)[:, None] * k[:, :, None, None]                      # (chunk, K, r, w)
             base = ((o[:, None] * K + jnp.arange(K))[:, :, None] * nf + first[:, None, :]).reshape(-1, 1)
