@@ -153,23 +153,20 @@ def phases(dev, lay, n_sets: int, chunk: int):
         return loop(one, jnp.zeros((chunk, len(lay.row_half)), jnp.int32), p)
 
     def slices(p, a, v, o, with_math):
-        """Elementwise accumulation into one (chunk, r, w) carry per row group: no reduction to time."""
-        groups = row_groups(lay)
-
+        """deposit_steps' body with the scatter replaced by one sum per row group (with_math), or the gathered
+        columns summed (no math)."""
         def one(c, p, a):
             st, cnt = jax.vmap(lambda q: window_rows(dev, lay, *chart_coords(dev, lay, q)))(p)
-            out = []
-            for acc, (w, rows) in zip(c, groups.items()):
+            for w, rows in row_groups(lay).items():
                 cols, first, mask = row_slices(dev.faces.T, st[:, rows], cnt[:, rows], w, lay.n_faces)
                 if with_math:
                     dh = column_increments(cols, (p - m.nozzle_distance * a)[:, None], a[:, None],
                                            m.reference_volume_m3, m)
-                    out.append(acc + jnp.where(mask, dh, 0.0))
+                    c = c + jnp.sum(jnp.where(mask, dh, 0.0))
                 else:
-                    out.append(acc + sum(cols) + mask)
-            return tuple(out)
-        init = tuple(jnp.zeros((chunk, len(rows), w), jnp.float32) for w, rows in groups.items())
-        return loop(one, init, p, a)
+                    c = c + jnp.sum(sum(cols) + mask)
+            return c
+        return loop(one, 0.0, p, a)
 
     return {"full deposit_steps": full, "empty loop": empty, "window only": win,
             "window + row gather": gather, "window + row gather + math": math,

@@ -2,9 +2,13 @@
 
     python bench/kernel_variants.py [--variants chunk128,alpha] [--rounds 5] [--max-steps 40960]
 
-Each variant is the culled kernel with one change (see VARIANTS); every round times the baseline and each
-variant once, in turn, and keeps the best wall and CPU time of each. Prints steps/s, the ratio to the
-baseline (> 1: the variant is faster) and max |variant - base| / max. One host device, the step list of
+"base" is today's `deposit_steps`. Each variant is a re-implementation with options (see VARIANTS): with no
+option ("same") it is the kernel of commit 6527354 (candidate slots gathered face by face as 16 columns, one
+scatter element per slot); "slices" gathers and scatters each window row as one slice (commit 733db9a);
+"atan1" adds the single-use atan2 (today's kernel again: a twin of base, to read the noise); the other
+options are the experiments of issue 13 (BENCHMARKS.md). Every round times base and each variant once, in
+turn; prints the best wall and CPU steps/s, the ratios to base (> 1: the variant is faster; "med x" the
+median of the per-round wall ratios) and max |variant - base| / max. One host device, the step list of
 bench/kernel_profile.py (Table 1 sets concatenated).
 """
 from __future__ import annotations
@@ -20,7 +24,7 @@ import numpy as np  # noqa: E402
 
 from shotsim import Simulator  # noqa: E402
 from shotsim.geometry import atan2_nonneg, chart_coords, safe_sqrt  # noqa: E402
-from shotsim.kernel import candidate_slots, deposit_steps, thickness_cm  # noqa: E402
+from shotsim.kernel import atan2_sq, candidate_slots, deposit_steps, thickness_cm, window_rows  # noqa: E402
 
 from kernel_profile import flat_steps  # noqa: E402
 
@@ -36,26 +40,6 @@ def cheap_alpha(c2, along):
     z = t * t
     p = ((((8.05374449538e-2 * z - 1.38776856032e-1) * z + 1.99777106478e-1) * z - 3.33329491539e-1) * z * t + t)
     return jnp.where(near, jnp.degrees(p), 90.0)
-
-
-def atan2_sq(y2, x):
-    """atan2(sqrt(y2), x) for y2 >= 0 with each sqrt / rsqrt / divide used once (so XLA can fuse the whole
-    math into one loop: it does not duplicate an expensive op into several fusions)."""
-    x2 = x * x
-    ygt = y2 > x2
-    m2 = jnp.where(ygt, y2, x2)
-    inv_hi = jax.lax.rsqrt(jnp.where(m2 > 0, m2, 1.0))
-    pos = y2 > 0
-    lo = jnp.where(ygt, jnp.abs(x), jnp.where(pos, jnp.sqrt(jnp.where(pos, y2, 1.0)), 0.0))
-    t = lo * inv_hi
-    big = t > 0.41421356237309503
-    t2 = jnp.where(big, (t - 1.0) / (t + 1.0), t)
-    z = t2 * t2
-    p = ((((8.05374449538e-2 * z - 1.38776856032e-1) * z + 1.99777106478e-1) * z - 3.33329491539e-1) * z
-         * t2 + t2)
-    a = jnp.where(big, p + 0.7853981633974483, p)
-    a = jnp.where(ygt, 0.5 * jnp.pi - a, a)
-    return jnp.where(x < 0, jnp.pi - a, a)
 
 
 def increments(f, nozzle, axis, volume, model, smooth_cm, opt):
@@ -131,27 +115,6 @@ def variant(dev, lay, tcp, axis, volumes, owner, n_sets, *, chunk, n_valid, opt,
     return h.reshape(n_sets, K, nf)
 
 
-def window_rows(dev, lay, theta, y):
-    """Per window row: first sorted face (R,) int32 and number of real slots (R,) int32 (0 for a row off the
-    grid), for chart point (theta, y): candidate_slots without expanding the rows into slots."""
-    ft = jnp.clip((theta - dev.chart_theta0) / dev.chart_dtheta, 0.0, dev.chart_n_theta - 1.001)
-    k0 = jnp.floor(ft).astype(jnp.int32)
-    s = dev.row_arc[k0] + (ft - k0) * (dev.row_arc[k0 + 1] - dev.row_arc[k0])
-    i = jnp.floor((s - dev.bucket_s0) / lay.bucket_ds).astype(jnp.int32)
-    j = jnp.floor((y - dev.bucket_y0) / lay.bucket_dy).astype(jnp.int32)
-    reach = lay.row_reach
-    starts, counts = [], []
-    for k, half in enumerate(lay.row_half):
-        row = i + (k - reach)
-        ok = (row >= 0) & (row < lay.n_tb) & (j + half >= 0) & (j - half < lay.n_yb)
-        base = jnp.clip(row, 0, lay.n_tb - 1) * lay.n_yb
-        start = dev.row_offsets[base + jnp.clip(j - half, 0, lay.n_yb - 1)]
-        end = dev.row_offsets[base + jnp.clip(j + half, 0, lay.n_yb - 1) + 1]
-        starts.append(start)
-        counts.append(jnp.where(ok, end - start, 0))
-    return jnp.stack(starts), jnp.stack(counts)
-
-
 def slice_variant(dev, lay, tcp, axis, volumes, owner, n_sets, *, chunk, n_valid, opt, smooth_cm=0.0):
     """The window's rows gathered and scattered as contiguous slices (one gather / scatter window per row
     and step instead of one per slot), rows grouped by their slot count; columns padded by the widest row."""
@@ -204,6 +167,9 @@ VARIANTS = {      # name -> (chunk, options)
     "slices": (256, {"slices"}), "slices128": (128, {"slices"}), "slices512": (512, {"slices"}),
     "slices+offsets": (256, {"slices", "offsets"}), "slices+alpha": (256, {"slices", "alpha"}),
     "atan1": (256, {"slices", "atan1"}), "atan1+offsets": (256, {"slices", "atan1", "offsets"}),
+    "atan1_128": (128, {"slices", "atan1"}), "atan1_512": (512, {"slices", "atan1"}),
+    "atan1_1024": (1024, {"slices", "atan1"}), "atan1+pib_scatter": (256, {"slices", "atan1", "pib_scatter"}),
+    "atan1+alpha+offsets": (256, {"slices", "atan1", "alpha", "offsets"}),
     "slabs": (256, {"slices", "slabs"}), "slabs64": (64, {"slices", "slabs"}), "slices+pib_scatter": (256, {"slices", "pib_scatter"}), "slices64": (64, {"slices"}), "slices+alpha+offsets": (256, {"slices", "alpha", "offsets"}),
 }
 
