@@ -42,6 +42,17 @@ def cheap_alpha(c2, along):
     return jnp.where(near, jnp.degrees(p), 90.0)
 
 
+def cheap_alpha2(c2, along):
+    """cheap_alpha with each expensive op single-use (z = tan^2 alpha, t = sqrt(z))."""
+    bound = ATAN_T_MAX * ATAN_T_MAX
+    a2 = along * along
+    near = (c2 < bound * a2) & (along > 0)
+    z = c2 * (1.0 / jnp.where(near, a2, 1.0))
+    t = jnp.sqrt(jnp.where(near, z, 0.0))
+    p = ((((8.05374449538e-2 * z - 1.38776856032e-1) * z + 1.99777106478e-1) * z - 3.33329491539e-1) * z * t + t)
+    return jnp.where(near, jnp.degrees(p), 90.0)
+
+
 def increments(f, nozzle, axis, volume, model, smooth_cm, opt):
     """kernel.column_increments with the options of opt (a set of names)."""
     nx_, ny_, nz_ = (nozzle[..., i, None] for i in range(3))
@@ -50,7 +61,9 @@ def increments(f, nozzle, axis, volume, model, smooth_cm, opt):
     along = dx * zx + dy * zy + dz * zz
     cx, cy, cz = dy * zz - dz * zy, dz * zx - dx * zz, dx * zy - dy * zx
     c2 = cx * cx + cy * cy + cz * cz
-    if "atan1" in opt:
+    if "alpha2" in opt:
+        alpha = cheap_alpha2(c2, along)
+    elif "atan1" in opt:
         alpha = jnp.degrees(atan2_sq(c2, along))
     else:
         alpha = cheap_alpha(c2, along) if "alpha" in opt else jnp.degrees(atan2_nonneg(safe_sqrt(c2), along))
@@ -167,6 +180,8 @@ VARIANTS = {      # name -> (chunk, options)
     "slices": (256, {"slices"}), "slices128": (128, {"slices"}), "slices512": (512, {"slices"}),
     "slices+offsets": (256, {"slices", "offsets"}), "slices+alpha": (256, {"slices", "alpha"}),
     "atan1": (256, {"slices", "atan1"}), "atan1+offsets": (256, {"slices", "atan1", "offsets"}),
+    "atan1+alpha2": (256, {"slices", "atan1", "alpha2"}),
+    "atan1+alpha2+offsets": (256, {"slices", "atan1", "alpha2", "offsets"}),
     "atan1_128": (128, {"slices", "atan1"}), "atan1_512": (512, {"slices", "atan1"}),
     "atan1_1024": (1024, {"slices", "atan1"}), "atan1+pib_scatter": (256, {"slices", "atan1", "pib_scatter"}),
     "atan1+alpha+offsets": (256, {"slices", "atan1", "alpha", "offsets"}),
