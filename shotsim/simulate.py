@@ -47,13 +47,28 @@ class SimOutput(NamedTuple):
 
 class BatchOutput(NamedTuple):
     """`Simulator.run_many`'s results (numpy), in the order of its trajs: heightmaps (B, nf) m, sorted face
-    order (None when not asked for); metrics dict name -> (B,) (docs/design.md §11 names, as SimOutput.metrics);
-    steps (B,) int real steps; on_wall (B,) min chart validity of each path's vertices."""
+    order (None when not asked for; a DeviceHeightmaps with heightmaps="device"); metrics dict name -> (B,)
+    (docs/design.md §11 names, as SimOutput.metrics); steps (B,) int real steps; on_wall (B,) min chart
+    validity of each path's vertices."""
 
     heightmaps: np.ndarray | None
     metrics: dict
     steps: np.ndarray
     on_wall: np.ndarray
+
+
+class DeviceHeightmaps(NamedTuple):
+    """`Simulator.run_many(..., heightmaps="device")`: a batch's heightmaps left on the devices that computed
+    them (no copy to the host). h: jax Array (B', nf) m, sorted face order, rows in the devices' order
+    (sharded over the devices along rows; B' >= B, the extra rows empty places); pos: (B,) int, the row of h
+    of each set, in the order of the batch's trajs."""
+
+    h: jax.Array
+    pos: np.ndarray
+
+    def to_numpy(self) -> np.ndarray:
+        """(B, nf) in the order of the trajs, on the host (what heightmaps=True returns)."""
+        return np.asarray(self.h)[self.pos]
 
 
 def trajectory_steps(dev, traj, spec: SimSpec, *, smooth_end: bool = False):
@@ -331,7 +346,7 @@ class Simulator:
                                   spec=self.spec(traj, n_vertices=shapes.n_vertices, n_steps=shapes.n_steps))
 
     def run_many(self, trajs, *, shapes=None, n_vertices: int = 0, n_total: int = 0, per_device: int = 0,
-                 n_devices: int | None = None, heightmaps: bool = True) -> BatchOutput:
+                 n_devices: int | None = None, heightmaps: bool | str = True) -> BatchOutput:
         """Simulate sets of one path type and points_per_circle, sharded over the local devices (or the
         first n_devices) with the real steps balanced (batching.balance), in the order of trajs.
 
@@ -339,7 +354,7 @@ class Simulator:
         share one compilation (the sweep engine): n_vertices polygon size (at least); n_total real steps
         per device (kept while the fullest device fits, else its load padded on the ladder); per_device
         sets per device (at least; empty places get a zero-step set). heightmaps=False leaves them on the
-        device (BatchOutput.heightmaps None)."""
+        device (BatchOutput.heightmaps None); "device" returns them there, as a DeviceHeightmaps."""
         trajs = list(trajs)
         first = _one_kind(trajs)
         shapes = shapes if shapes is not None else self.measure(trajs)
@@ -352,8 +367,8 @@ class Simulator:
         h, metrics, steps, on_wall = simulate_many(self.dev, stack_arrays([sets[i] for i in order]), spec)
         pos = positions(order, len(trajs))
         take = lambda x: np.asarray(x)[pos]
-        return BatchOutput(take(h) if heightmaps else None, {k: take(v) for k, v in metrics.items()},
-                           take(steps), take(on_wall))
+        hm = DeviceHeightmaps(h, pos) if heightmaps == "device" else take(h) if heightmaps else None
+        return BatchOutput(hm, {k: take(v) for k, v in metrics.items()}, take(steps), take(on_wall))
 
     def to_mesh_order(self, h_sorted):
         return device_mod.to_mesh_order_host(self.dev, h_sorted)

@@ -105,7 +105,7 @@ def run_sets(sim: Simulator, trajs, ids, out_dir: str, *, prov: dict, batch_size
             t0 = time.perf_counter()
             out = sim.run_many([group[i] for i in batch], shapes=[group_shapes[i] for i in batch], n_vertices=nv,
                                n_total=budget, per_device=per, n_devices=n_dev,
-                               heightmaps=keep_heightmaps or lining is not False)
+                               heightmaps=True if keep_heightmaps else "device" if lining is not False else False)
             m = out.metrics
             metrics = {**m, **columns(out.heightmaps, m["projection_time_s"], m["section_y_lo_m"], m["section_y_hi_m"])}
             hm = sim.to_mesh_order(out.heightmaps) if keep_heightmaps else None

@@ -22,6 +22,7 @@ import functools
 import math
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 LINING_COLUMNS = ("lining_mean_cm", "lining_std_cm", "lining_nstd", "lining_max_cm", "lining_coverage",
@@ -172,12 +173,46 @@ class LiningColumns:
                                         jax.device_put(tp, self.devices[d]), goal=self.goal)))
         return {key: np.concatenate([np.asarray(o[key])[:n] for n, o in pending]) for key in pending[0][1]}
 
-    def __call__(self, h, projection_time_s, y_lo=None, y_hi=None) -> dict:
-        from shotsim.lining import lining_reach
+    def _run_on_devices(self, plan, dh, t):
+        """_run for a DeviceHeightmaps: each device's rows in chunks where they lie (no copy to the host);
+        the results in the order of dh.pos."""
+        n_rows, C = dh.h.shape[0], self.chunk
+        t_rows = np.ones(n_rows, np.float32)
+        t_rows[dh.pos] = t
+        plans, pending = {}, []
+        for shard in dh.h.addressable_shards:
+            d, rows = shard.device, shard.data
+            if d not in plans:
+                plans[d] = jax.device_put(plan, d)
+            r0 = shard.index[0].start or 0
+            for a in range(0, rows.shape[0], C):
+                n = min(C, rows.shape[0] - a)
+                hp = rows[a:a + n] if n == C else jnp.pad(rows[a:a + n], ((0, C - n), (0, 0)))   # empty layers
+                tp = np.ones(C, np.float32)
+                tp[:n] = t_rows[r0 + a:r0 + a + n]
+                pending.append((r0 + a, n, _columns(plans[d], hp, jax.device_put(tp, d), goal=self.goal)))
+        out = {}
+        for key in pending[0][2]:
+            col = np.zeros(n_rows, np.asarray(pending[0][2][key]).dtype)
+            for a, n, o in pending:
+                col[a:a + n] = np.asarray(o[key])[:n]
+            out[key] = col[dh.pos]
+        return out
 
-        h = np.asarray(h, np.float32)
+    def __call__(self, h, projection_time_s, y_lo=None, y_hi=None) -> dict:
+        """h: (B, nf) numpy, or a shotsim.simulate.DeviceHeightmaps (Simulator.run_many(heightmaps="device"):
+        the lining is computed on the devices that hold the layers; the same values)."""
+        from shotsim.lining import lining_reach
+        from shotsim.simulate import DeviceHeightmaps
+
         t = np.asarray(projection_time_s, np.float32)
-        out = self._run(self.plan, h, t)
+        if isinstance(h, DeviceHeightmaps):
+            out = self._run_on_devices(self.plan, h, t)
+            rows_of = lambda idx: np.stack([np.asarray(h.h[int(r)]) for r in h.pos[idx]])
+        else:
+            h = np.asarray(h, np.float32)
+            out = self._run(self.plan, h, t)
+            rows_of = lambda idx: h[idx]
         far = ~out.pop("in_reach")
         if far.any() and y_lo is not None:
             lo, hi = np.asarray(y_lo)[far], np.asarray(y_hi)[far]
@@ -185,7 +220,7 @@ class LiningColumns:
             if ok.any():
                 idx = np.flatnonzero(far)[ok]
                 again = self._run(_plan(self.sim, self.setup, lining_reach(lo[ok], hi[ok], self.setup.centre_m)),
-                                  h[idx], t[idx])
+                                  rows_of(idx), t[idx])
                 again.pop("in_reach")
                 for k in again:
                     out[k][idx] = again[k]
@@ -208,8 +243,6 @@ def section_lining(sim, traj, h, projection_time_s: float, *, goal=None, increme
     too wide). Returns {increment_m, mean_cm, std_cm, nstd, max_cm, coverage, advance_m_per_min,
     meets_goal, mean_gap_cm, coverage_gap, fixed, increments: the candidates (m)}; numbers None when the
     section deposits nothing."""
-    import jax.numpy as jnp
-
     from shotsim import compile_cache
     from shotsim.lining import (advance_m_per_min, choose_increment, default_increments, lining_metrics,
                                 lining_plan, lining_reach)

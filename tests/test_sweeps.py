@@ -5,6 +5,7 @@ import subprocess
 import sys
 import time
 
+import jax
 import numpy as np
 import pytest
 
@@ -99,6 +100,20 @@ def _assert_lining_columns(sim, defn, rows, out_dir):
             float(advance_m_per_min(best["increment_m"][i], row["projection_time_s"])), rel=1e-5)
     assert sum(bool(x) for x in best["meets_goal"]) >= 4                  # the goal is met with real overlap
     assert min(r["increment_m"] for r in rows.values()) < 0.5
+    # the sweep's columns from layers left on the device (rows in another order, two empty places, as
+    # Simulator.run_many(heightmaps="device") returns them) equal those of the same layers on the host
+    from shotsim.simulate import DeviceHeightmaps
+    from sweeps.lining import LiningColumns
+
+    cols = LiningColumns(sim, setup)
+    t_proj = np.array([rows[dataset.run_id(t, sim.scene.mesh_sha256, model)]["projection_time_s"] for t in trajs])
+    rng = np.random.default_rng(0)
+    pos = rng.permutation(len(trajs) + 2)[:len(trajs)]
+    h_rows = np.zeros((len(trajs) + 2, h.shape[1]), np.float32)
+    h_rows[pos] = np.asarray(h)
+    on_host, on_device = cols(np.asarray(h), t_proj), cols(DeviceHeightmaps(jax.device_put(h_rows), pos), t_proj)
+    for k in LINING_COLUMNS:
+        np.testing.assert_array_equal(on_device[k], on_host[k], err_msg=k)
 
 
 def test_old_format_dataset_is_refused(coarse_scene, tmp_path):
@@ -178,7 +193,8 @@ def test_two_forced_cpu_devices_equal_one(tmp_path):
     for rid, a in results[1].items():
         b = results[2][rid]
         assert a["steps"] == b["steps"]
-        for name in ("mean_cm", "nstd", "coverage", "nstd_1_3", "max_cm_2_3"):
+        for name in ("mean_cm", "nstd", "coverage", "nstd_1_3", "max_cm_2_3", "lining_nstd", "lining_mean_cm",
+                     "increment_m"):     # the lining: on 2 devices, each computes its own shard's rows
             assert b[name] == pytest.approx(a[name], rel=1e-5, abs=1e-7), name
 
 
