@@ -8,11 +8,13 @@ importing shotsim keeps XLA's defaults (the flag comes too late; nothing fails).
 XLA_FLAGS alone; a flag the user set in XLA_FLAGS always wins.
 
 - `--xla_cpu_use_fusion_emitters=false`: XLA:CPU's classic LLVM elemental emitters instead of its newer MLIR
-  fusion emitters (the default since jax 0.5). Measured on the 2-core developer machine (BENCHMARKS.md "XLA:CPU
-  emitters"): the deposition kernel runs ~1.5x faster (its five loop fusions of face math over gathered columns
-  vectorise better) and compilations take ~1.4x less CPU. Results are the same model to float32 rounding (the
-  two emitters lower transcendental functions and contractions differently: heightmaps differ by ~1e-6 m, far
-  inside the float64 reference's 1e-4 x max). CPU only: accelerators ignore it.
+  fusion emitters (the default since jax 0.5). Measured on the 2-core developer machine (`bench/xla_emitters.py`,
+  BENCHMARKS.md "XLA:CPU emitters"): compilations take 1.8x less CPU (simulate_one 3.5 s against 6.4 s, the
+  objective's value and gradient 16.5 s against 30.6 s), which is most of a first run and of the test suite;
+  today's kernel runs at the same speed with both (1.03x; before its single-fused-loop rewrite, 1.5x faster with
+  these). Results are the same model to float32 rounding: the emitters lower transcendental functions and
+  contractions differently (heightmaps differ by 1.5e-5 of their maximum, inside the float64 reference's 1e-4).
+  CPU only: accelerators ignore it.
 """
 from __future__ import annotations
 
