@@ -56,12 +56,17 @@ HEAVY_FIRST = ("test_grad_sweep.py", "test_ray_backend.py", "test_schedule_sweep
                "test_sweeps.py", "test_objective.py", "test_results_cli.py", "test_kernel.py", "test_examples.py",
                "test_compile_cache.py", "test_lining.py", "test_cli.py", "test_paths_metrics.py", "test_schedule.py",
                "test_report_html.py", "test_executable.py", "test_view.py", "test_cli_style.py", "test_sweep_cli.py",
-               "test_lining_cli.py", "test_scene_build.py", "test_device.py", "test_offset.py", "test_emulator.py")
+               "test_lining_cli.py", "test_scene_build.py", "test_device.py", "test_emulator.py")
+# ... and files that run last because they reuse what the others compiled (the session's XLA cache is shared by
+# the workers): test_offset.py takes ~11 s at the end, ~50 s when it runs beside the CLI files that compile
+# the same batch kernels and offset objective on the 2 m mesh.
+LAST = ("test_offset.py",)
 
 
 def pytest_collection_modifyitems(session, config, items):
     rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
-    items.sort(key=lambda it: rank.get(os.path.basename(str(it.path)), len(rank)))   # stable: order kept within
+    rank.update({name: len(HEAVY_FIRST) + 1 + i for i, name in enumerate(LAST)})
+    items.sort(key=lambda it: rank.get(os.path.basename(str(it.path)), len(HEAVY_FIRST)))   # stable within
 
 
 def pytest_configure(config):

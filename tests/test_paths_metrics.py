@@ -166,14 +166,19 @@ def test_profile_and_post_shotcrete_mesh(coarse_scene):
     assert np.all(d1 < d0)
 
 
-def test_gradients_are_finite(default_sim):
+def test_gradients_are_finite(coarse_scene):
+    """Reverse mode through simulate_one (the exact kernel and metrics) gives finite gradients, and a faster
+    pass a thinner layer. The 2 m coarse tunnel: the tunnel's size is not the point (the differentiable
+    objective's gradients are checked against float64 finite differences in tests/test_objective.py)."""
+    from shotsim import Simulator
     from shotsim.simulate import simulate_one
+    sim = Simulator(coarse_scene)
     tr = Trajectory(path="straight-circles", speed=0.5, radius=0.35, frequency=5.0)
-    sh = default_sim.shapes(tr)
+    sh = sim.shapes(tr)
 
     def f(speed, radius):
         a = tr.arrays()._replace(speed=speed, radius=radius)
-        out = simulate_one(default_sim.dev, a, default_sim.spec(tr, n_vertices=sh.n_vertices, n_steps=sh.n_steps))
+        out = simulate_one(sim.dev, a, sim.spec(tr, n_vertices=sh.n_vertices, n_steps=sh.n_steps))
         return out.metrics["mean_cm_2_3"]
 
     g = jax.grad(f, argnums=(0, 1))(jnp.float32(0.5), jnp.float32(0.35))
