@@ -19,7 +19,7 @@ def ladder_ratio() -> float:
     """The size ladder's ratio: the environment's SHOTSIM_SIZE_LADDER (a number > 1), else 2^(1/4). Each rung
     is one compilation per entry point; a coarser ladder (say 2) compiles less often for up to twice the
     padded size (padding steps past a set's end cost nothing in the exact kernel, which stops at the last
-    real chunk, but the differentiable objective runs them). The test suite uses 2."""
+    real chunk, but the differentiable objective runs them). The test suite uses 4."""
     v = os.environ.get(LADDER_ENV, "")
     if not v:
         return DEFAULT_LADDER_RATIO

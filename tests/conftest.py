@@ -7,7 +7,7 @@
   with the same HLO (a new `grad.Optimiser` or `offset` closure, an in-process CLI call, a child process) is
   then loaded from disk instead of recompiled. A user's own JAX_COMPILATION_CACHE_DIR is left alone;
   SHOTSIM_TEST_NO_COMPILE_CACHE=1 turns the cache off (to measure it).
-- A coarser size ladder (SHOTSIM_SIZE_LADDER=2, shotsim.batching.ladder_ratio; the default is 2^(1/4)): the
+- A coarser size ladder (SHOTSIM_SIZE_LADDER=4, shotsim.batching.ladder_ratio; the default is 2^(1/4)): the
   tests' many small sets of different lengths then land on fewer padded shapes, so fewer compilations. The
   ladder itself is tested with explicit ratios; results never depend on it (padding is masked).
 - One thread of LLVM code generation per XLA compilation (`--xla_cpu_parallel_codegen_split_count=1` in
@@ -33,7 +33,7 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ and os.environ.get("SHOTSIM_TES
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "-1")
 
-os.environ.setdefault("SHOTSIM_SIZE_LADDER", "2")
+os.environ.setdefault("SHOTSIM_SIZE_LADDER", "4")      # 4 rather than 2: 409 s against ~450 s for `make test`
 # XLA:CPU splits each module's LLVM code generation over threads; with two test workers on two cores that only
 # adds work (a compile-bound script: 33 s of CPU with one split against 37 s with the default); the kernel and sweep
 # tests pass the same either way. A user's own setting of the flag is left alone.
