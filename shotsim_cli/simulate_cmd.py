@@ -23,9 +23,11 @@ Outputs in --out DIR (each file written atomically; metrics.json last, so its pr
 from __future__ import annotations
 
 import functools
+import importlib
 import math
 import os
 import sys
+import threading
 import time
 
 from shotsim_cli import output
@@ -210,6 +212,9 @@ def run(args) -> int:
     from planner.scene_cache import load_scene_for
     from shotsim import Simulator
 
+    # matplotlib's import (~0.5 s, for the pictures at the end) in the background, while this thread waits on
+    # numpy, the stored executables and the kernel (which release the GIL)
+    threading.Thread(target=importlib.import_module, args=("results.render",), daemon=True).start()
     scene, info = load_scene_for(args.mesh, args.units, say=say)
     sim = Simulator(scene)
     say(f"simulate {traj.describe()}")
