@@ -66,10 +66,6 @@ class DeviceHeightmaps(NamedTuple):
     h: jax.Array
     pos: np.ndarray
 
-    def to_numpy(self) -> np.ndarray:
-        """(B, nf) in the order of the trajs, on the host (what heightmaps=True returns)."""
-        return np.asarray(self.h)[self.pos]
-
 
 def trajectory_steps(dev, traj, spec: SimSpec, *, smooth_end: bool = False):
     """One set's path, steps and their volumes (traj: TrajArrays of scalars): (PathVertices, Steps over

@@ -159,45 +159,40 @@ class LiningColumns:
         self.chunk = int(chunk)
         self.goal = (setup.target_mean_cm, float(setup.tol_cm), setup.min_coverage)
 
-    def _run(self, plan, h, t):
-        B, C = h.shape[0], self.chunk
-        plans = [jax.device_put(plan, d) for d in self.devices]
-        pending = []
-        for k, a in enumerate(range(0, B, C)):
-            hp = np.zeros((C, h.shape[1]), np.float32)
-            tp = np.ones(C, np.float32)
-            n = min(C, B - a)
-            hp[:n], tp[:n] = h[a:a + n], t[a:a + n]
-            d = k % len(self.devices)
-            pending.append((n, _columns(plans[d], jax.device_put(hp, self.devices[d]),
-                                        jax.device_put(tp, self.devices[d]), goal=self.goal)))
-        return {key: np.concatenate([np.asarray(o[key])[:n] for n, o in pending]) for key in pending[0][1]}
-
-    def _run_on_devices(self, plan, dh, t):
-        """_run for a DeviceHeightmaps: each device's rows in chunks where they lie (no copy to the host);
-        the results in the order of dh.pos."""
-        n_rows, C = dh.h.shape[0], self.chunk
-        t_rows = np.ones(n_rows, np.float32)
-        t_rows[dh.pos] = t
-        plans, pending = {}, []
-        for shard in dh.h.addressable_shards:
-            d, rows = shard.device, shard.data
+    def _dispatch(self, plan, pieces, t_rows):
+        """The columns of rows given as pieces (device, rows (n, nf) numpy or on that device, first row r0), in
+        chunks of self.chunk sets on the piece's device (a short chunk padded with empty layers on it);
+        t_rows: (N,) s per row. Returns dict of (N,)."""
+        C, plans, pending = self.chunk, {}, []
+        for d, rows, r0 in pieces:
             if d not in plans:
                 plans[d] = jax.device_put(plan, d)
-            r0 = shard.index[0].start or 0
             for a in range(0, rows.shape[0], C):
                 n = min(C, rows.shape[0] - a)
-                hp = rows[a:a + n] if n == C else jnp.pad(rows[a:a + n], ((0, C - n), (0, 0)))   # empty layers
+                hp = jax.device_put(rows[a:a + n], d)
+                hp = hp if n == C else jnp.pad(hp, ((0, C - n), (0, 0)))
                 tp = np.ones(C, np.float32)
                 tp[:n] = t_rows[r0 + a:r0 + a + n]
                 pending.append((r0 + a, n, _columns(plans[d], hp, jax.device_put(tp, d), goal=self.goal)))
-        out = {}
-        for key in pending[0][2]:
-            col = np.zeros(n_rows, np.asarray(pending[0][2][key]).dtype)
-            for a, n, o in pending:
-                col[a:a + n] = np.asarray(o[key])[:n]
-            out[key] = col[dh.pos]
+        out = {key: np.zeros(len(t_rows), np.asarray(v).dtype) for key, v in pending[0][2].items()}
+        for a, n, o in pending:
+            for key in out:
+                out[key][a:a + n] = np.asarray(o[key])[:n]
         return out
+
+    def _run(self, plan, h, t):
+        """h (B, nf) numpy: the chunks round-robin over the devices."""
+        C, nd = self.chunk, len(self.devices)
+        pieces = [(self.devices[k % nd], h[a:a + C], a) for k, a in enumerate(range(0, h.shape[0], C))]
+        return self._dispatch(plan, pieces, t)
+
+    def _run_on_devices(self, plan, dh, t):
+        """A DeviceHeightmaps: each device's rows where they lie (no copy to the host); results in the order
+        of dh.pos."""
+        t_rows = np.ones(dh.h.shape[0], np.float32)
+        t_rows[dh.pos] = t
+        pieces = [(sh.device, sh.data, sh.index[0].start or 0) for sh in dh.h.addressable_shards]
+        return {k: v[dh.pos] for k, v in self._dispatch(plan, pieces, t_rows).items()}
 
     def __call__(self, h, projection_time_s, y_lo=None, y_hi=None) -> dict:
         """h: (B, nf) numpy, or a shotsim.simulate.DeviceHeightmaps (Simulator.run_many(heightmaps="device"):
@@ -208,7 +203,7 @@ class LiningColumns:
         t = np.asarray(projection_time_s, np.float32)
         if isinstance(h, DeviceHeightmaps):
             out = self._run_on_devices(self.plan, h, t)
-            rows_of = lambda idx: np.stack([np.asarray(h.h[int(r)]) for r in h.pos[idx]])
+            rows_of = lambda idx: np.asarray(h.h[h.pos[idx]])
         else:
             h = np.asarray(h, np.float32)
             out = self._run(self.plan, h, t)
