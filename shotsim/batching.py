@@ -88,15 +88,25 @@ def positions(order, n: int) -> np.ndarray:
     return first
 
 
-def plan_batches(steps, *, max_sets: int, max_steps: int) -> list[list[int]]:
-    """Indices grouped longest first: a batch closes at max_sets sets or before exceeding max_steps."""
-    batches, cur, cur_steps = [], [], 0
+def plan_batches(steps, *, max_sets: int, max_steps: int, n_devices: int = 1) -> list[list[int]]:
+    """Indices grouped longest first: a batch closes at max_sets sets or before exceeding max_steps. With
+    n_devices > 1 the batch is split over the devices the way `balance` splits it (`lpt` with
+    max_sets / n_devices places each) and it closes before any device's share would exceed max_steps /
+    n_devices, so a batch never outgrows a per-device step budget (which would pad it onto a larger shape:
+    another compilation). A set longer than the budget on its own still gets a batch of its own."""
+    n_dev = max(int(n_devices), 1)
+    cap, per_steps = -(-int(max_sets) // n_dev), max_steps / n_dev
+    batches, cur = [], []
+    load, count = [0] * n_dev, [0] * n_dev
     for i in sorted(range(len(steps)), key=lambda i: -steps[i]):
-        if cur and (len(cur) == max_sets or cur_steps + steps[i] > max_steps):
+        k = min((k for k in range(n_dev) if count[k] < cap), key=lambda k: (load[k], count[k]), default=None)
+        if cur and (len(cur) == max_sets or k is None or load[k] + steps[i] > per_steps):
             batches.append(cur)
-            cur, cur_steps = [], 0
+            cur, load, count = [], [0] * n_dev, [0] * n_dev
+            k = 0
         cur.append(i)
-        cur_steps += steps[i]
+        load[k] += steps[i]
+        count[k] += 1
     if cur:
         batches.append(cur)
     return batches

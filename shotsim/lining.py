@@ -37,6 +37,8 @@ DEFAULT_EDGE_M = 0.01      # soft ends of the period window (m)
 INCREMENT_MIN_M = 0.10     # default increment grid: 0.10, 0.15, ... up to the section width
 INCREMENT_STEP_M = 0.05
 GRID_SLACK_M = 0.002       # a grid increment may move this far from its nominal value (gradients, differences)
+MAX_SAMPLE_GROUPS = 3      # compiled loops over the increments (each padded to its busiest increment)
+FACE_COST = 1.7            # one window face costs about 1.7 shifted reads (CPU, measured: docs/lining.md)
 
 
 def default_increments(max_m: float, *, lo: float = INCREMENT_MIN_M, step: float = INCREMENT_STEP_M) -> np.ndarray:
@@ -59,9 +61,9 @@ def advance_m_per_min(increment_m, projection_time_s):
 
 @functools.partial(jax.tree_util.register_dataclass,
                    data_fields=["face_y", "splat_face", "splat_node", "splat_w", "node_inv", "win_face", "win_dy",
-                                "win_row", "win_a", "increments", "box_lo", "box_hi", "slot_nf", "slot_k"],
-                   meta_fields=["centre_m", "reach_m", "cell_m", "edge_m", "s0", "y0", "n_s", "n_y",
-                                "n_samples"])
+                                "win_row", "win_a", "increments", "box_lo", "box_hi", "slot_nf", "slot_k",
+                                "samp_face", "samp_k"],
+                   meta_fields=["centre_m", "reach_m", "cell_m", "edge_m", "s0", "y0", "n_s", "n_y", "groups", "group_faces"])
 @dataclasses.dataclass(frozen=True)
 class LiningPlan:
     """Static structure of the lining on one prepared scene (build with `lining_plan`).
@@ -73,8 +75,14 @@ class LiningPlan:
     Window: win_face (F,) sorted-face indices of the faces above ground within the widest window, by
     |y - c|; win_dy (F,) y - c (m); win_row, win_a (F,) raster row below the face and fraction to the next.
     Increments (n_inc,): nominal values (m) and boxes box_lo..box_hi a traced value may take; slot_nf
-    (n_inc,) the window prefix length, slot_k (n_inc,) shifts each side. centre_m c, reach_m (m): copies are
-    summed over |y - c| <= reach_m. n_samples: shifted samples per increment (padded)."""
+    (n_inc,) the window prefix length, slot_k (n_inc,) shifts each side. The shifted reads of each
+    increment: only the (face, k) whose read can land on the raster for some increment in the box
+    (`_sample_table`: the others always read 0, so dropping them changes no sum), window face samp_face
+    (int32, ascending) shifted by samp_k (float32, an integer k != 0; 0 marks padding) periods. The
+    increments go in `groups` (a tuple of tuples of increment indices, `_sample_groups`), each padded to
+    its own busiest member: samp_face[g], samp_k[g] are (len(groups[g]), S_g), and computed on the first
+    group_faces[g] window faces (its widest window). centre_m c, reach_m (m): copies are summed over
+    |y - c| <= reach_m."""
 
     face_y: jax.Array
     splat_face: jax.Array
@@ -90,6 +98,8 @@ class LiningPlan:
     box_hi: jax.Array
     slot_nf: jax.Array
     slot_k: jax.Array
+    samp_face: tuple
+    samp_k: tuple
     centre_m: float
     reach_m: float
     cell_m: float
@@ -98,7 +108,14 @@ class LiningPlan:
     y0: float
     n_s: int
     n_y: int
-    n_samples: int
+    groups: tuple
+    group_faces: tuple
+
+    @property
+    def n_samples(self) -> int:
+        """Shifted reads of the busiest increment: the memory of one increment is at most sets x n_samples
+        values."""
+        return max(int(f.shape[-1]) for f in self.samp_face)
 
 
 def face_chart_sy(dev, lay):
@@ -122,14 +139,15 @@ def raster_cell(s, y, above) -> float:
 
 def lining_plan(dev, lay, increments=None, *, box=None, centre_m: float | None = None, reach_m: float | None = None,
                 cell_m: float | None = None, edge_m: float = DEFAULT_EDGE_M,
-                slack_m: float = GRID_SLACK_M) -> LiningPlan:
+                slack_m: float = GRID_SLACK_M, max_groups: int = MAX_SAMPLE_GROUPS) -> LiningPlan:
     """The static structure of the lining on a prepared scene (dev: DeviceScene, lay: Layout), numpy.
 
     increments: (n_inc,) m, a grid (each may move by slack_m); or box=(lo, hi): one increment anywhere in
     [lo, hi] (the gradient). centre_m: c, the period's centre (default: the middle of the mesh in y).
     reach_m: half-length around c over which shifted copies are summed (default: to the farther end of the
     mesh); a layer reaching beyond it is flagged (`in_reach` False). cell_m: the raster cell (default
-    `raster_cell`: 3 cm, coarser on coarse meshes). Raises ValueError for an increment <= 0 or a window off
+    `raster_cell`: 3 cm, coarser on coarse meshes). max_groups: compiled loops over the increments
+    (`_sample_groups`; the values do not depend on it). Raises ValueError for an increment <= 0 or a window off
     the mesh."""
     s, y, above = face_chart_sy(dev, lay)
     if box is not None:
@@ -170,14 +188,73 @@ def lining_plan(dev, lay, increments=None, *, box=None, centre_m: float | None =
     slot_nf = np.searchsorted(adist, 0.5 * hi + 0.5 * edge_m + 1e-9, side="right")
     slot_k = np.floor((reach + 0.5 * hi + 0.5 * edge_m) / lo).astype(np.int64)
     uw = (s[win] - s0) / g
+    reads = _sample_reads(dy[win] + c - y0, g, n_y, lo, hi, slot_nf, slot_k)
+    groups = _sample_groups(nominal, [p.size for p, _ in reads], slot_nf, max_groups)
+    tables = [_sample_table([reads[i] for i in grp]) for grp in groups]
     i32 = lambda x: jax.device_put(np.asarray(x, np.int32))          # device_put: no 'stage' compile per shape
     f32 = lambda x: jax.device_put(np.asarray(x, np.float32))
     return LiningPlan(
         face_y=f32(y), splat_face=i32(sp), splat_node=i32(node), splat_w=f32(w), node_inv=f32(node_inv),
         win_face=i32(win), win_dy=f32(dy[win]), win_row=i32(np.floor(uw)), win_a=f32(uw - np.floor(uw)),
         increments=f32(nominal), box_lo=f32(lo), box_hi=f32(hi), slot_nf=i32(slot_nf), slot_k=i32(slot_k),
-        centre_m=c, reach_m=reach, cell_m=g, edge_m=float(edge_m), s0=s0, y0=y0, n_s=n_s, n_y=n_y,
-        n_samples=max(int(np.max(slot_nf * 2 * slot_k)), 1))
+        samp_face=tuple(i32(f) for f, _ in tables), samp_k=tuple(f32(k) for _, k in tables), centre_m=c,
+        reach_m=reach, cell_m=g, edge_m=float(edge_m), s0=s0, y0=y0, n_s=n_s, n_y=n_y, groups=groups,
+        group_faces=tuple(max(int(slot_nf[i]) for i in grp) for grp in groups))
+
+
+def _sample_reads(win_y, cell_m: float, n_y: int, lo, hi, slot_nf, slot_k) -> list:
+    """The shifted reads of each increment (numpy): window faces at raster y win_y (F,) m (y - y0), increments
+    in boxes lo..hi (n_inc,) m with window prefixes slot_nf and shifts slot_k. A read (face p < slot_nf,
+    k in -K..-1, 1..K) is kept where its raster row v = (win_y_p + k d) / cell_m can fall in [0, n_y - 1)
+    for some d in [lo, hi] (with a margin of 1e-3 cell for float32 rounding): outside, the bilinear read is
+    masked to 0 for every such d. Returns per increment (face (n,) ascending, k (n,)), in (p, k) order."""
+    out = []
+    for d_lo, d_hi, nf, K in zip(lo, hi, slot_nf, slot_k):
+        k = np.concatenate([np.arange(-K, 0), np.arange(1, K + 1)]).astype(np.float64)
+        p = np.repeat(np.arange(int(nf)), k.size)
+        kk = np.tile(k, int(nf))
+        v_a, v_b = (win_y[p] + kk * d_lo) / cell_m, (win_y[p] + kk * d_hi) / cell_m
+        keep = (np.maximum(v_a, v_b) >= -1e-3) & (np.minimum(v_a, v_b) < n_y - 1 + 1e-3)
+        out.append((p[keep], kk[keep]))
+    return out
+
+
+def _sample_groups(increments, reads, faces, max_groups: int = MAX_SAMPLE_GROUPS) -> tuple:
+    """Increments (indices) in at most max_groups groups of neighbouring values, each costing len(group) x
+    (its most reads + FACE_COST x its widest window), the total least (exact, dynamic programming over
+    the increments in ascending order: reads fall and windows grow with the increment). reads, faces
+    (n_inc,): each increment's shifted reads and window faces. Returns a tuple of tuples, each ascending."""
+    order = sorted(range(len(increments)), key=lambda i: (float(increments[i]), i))
+    n, G = len(order), max(1, min(int(max_groups), len(order)))
+
+    def cost(a, b):
+        return (b - a) * (max(reads[i] for i in order[a:b]) + FACE_COST * max(faces[i] for i in order[a:b]))
+
+    best = {(0, 0): (0.0, ())}                   # (first index, groups used) -> (cost, cut points)
+    for start in range(n):
+        for used in range(G):
+            if (start, used) not in best:
+                continue
+            total, cuts = best[(start, used)]
+            for end in range(start + 1, n + 1):
+                key, val = (end, used + 1), (total + cost(start, end), cuts + (end,))
+                if key not in best or val[0] < best[key][0]:
+                    best[key] = val
+    _, cuts = min((best[(n, g)] for g in range(1, G + 1) if (n, g) in best), key=lambda v: v[0])
+    bounds = (0,) + cuts
+    return tuple(tuple(sorted(order[a:b])) for a, b in zip(bounds[:-1], bounds[1:]))
+
+
+def _sample_table(reads) -> tuple:
+    """Reads of a group's increments [(face (n,), k (n,))] padded to the busiest (face repeating its last,
+    k 0): (face (n_g, S) int64, k (n_g, S) float64), S >= 1."""
+    S = max(max(p.size for p, _ in reads), 1)
+    face = np.zeros((len(reads), S), np.int64)
+    k_out = np.zeros((len(reads), S), np.float64)
+    for i, (p, kk) in enumerate(reads):
+        face[i, :p.size], face[i, p.size:] = p, (p[-1] if p.size else 0)
+        k_out[i, :p.size] = kk
+    return face, k_out
 
 
 def window_weights(dy_rel, increment, edge_m: float):
@@ -209,43 +286,48 @@ def raster(plan: LiningPlan, h):
     return acc * plan.node_inv.reshape(plan.node_inv.shape + (1,) * (h.ndim - 1))
 
 
-def _slot_values(plan: LiningPlan, hw, G, increment, nf, K):
-    """Lining values (F, B) m on the window faces and their weights (F,) for one increment (traced).
-    hw (F, B): the sets' own layer on the window faces; G (n_s n_y, B): their rasters. The sets are the
-    minor axis, so every sample's index arithmetic is done once for all sets and each gather reads B
-    contiguous values (several times faster on a CPU than a vmap over sets)."""
-    F = plan.win_face.shape[0]
-    q = jnp.arange(plan.n_samples, dtype=jnp.int32)
-    nk = jnp.maximum(2 * K, 1)
-    p = q // nk
-    r = q - p * nk
-    k = jnp.where(r < K, r - K, r - K + 1).astype(increment.dtype)
-    ok = q < nf * 2 * K
-    p = jnp.where(ok, p, 0)
-    v = (plan.centre_m - plan.y0 + plan.win_dy[p] + k * increment) / plan.cell_m
+def _slot_values(plan: LiningPlan, hw, G, n_face: int, increment, nf, face, k):
+    """Lining values (n_face, B) m on the first n_face window faces and their weights (n_face,) for one
+    increment (traced). hw (F, B): the sets' own layer on the window faces; G (n_s n_y, B): their rasters;
+    nf <= n_face: the window prefix; face, k (S,): the increment's shifted reads (plan.samp_face,
+    samp_k; k = 0 pads). The sets are the minor axis, so every read's index arithmetic is done once for
+    all sets and each gather reads B contiguous values (several times faster on a CPU than a vmap over
+    sets)."""
+    v = (plan.centre_m - plan.y0 + plan.win_dy[face] + k * increment) / plan.cell_m
     j = jnp.floor(v)
     b = v - j
-    ok = ok & (j >= 0) & (j <= plan.n_y - 2)
-    base = plan.win_row[p] * plan.n_y + jnp.clip(j, 0, plan.n_y - 2).astype(jnp.int32)
-    a = plan.win_a[p]
+    ok = (k != 0) & (j >= 0) & (j <= plan.n_y - 2)
+    base = plan.win_row[face] * plan.n_y + jnp.clip(j, 0, plan.n_y - 2).astype(jnp.int32)
+    a = plan.win_a[face]
     c = [jnp.where(ok, x, 0.0)[:, None] for x in ((1 - a) * (1 - b), (1 - a) * b, a * (1 - b), a * b)]
     val = c[0] * G[base] + c[1] * G[base + 1] + c[2] * G[base + plan.n_y] + c[3] * G[base + plan.n_y + 1]
-    shifted = jax.ops.segment_sum(val, p, num_segments=F, indices_are_sorted=True)
-    w = window_weights(plan.win_dy, increment, plan.edge_m) * (jnp.arange(F) < nf)
-    return hw + shifted, w
+    shifted = jax.ops.segment_sum(val, face, num_segments=n_face, indices_are_sorted=True)
+    w = window_weights(plan.win_dy[:n_face], increment, plan.edge_m) * (jnp.arange(n_face) < nf)
+    return hw[:n_face] + shifted, w
 
 
-def _over_slots(plan: LiningPlan, h2, increments, f):
-    """f(H (F, B), w (F,)) -> pytree, for every increment (a compiled loop): h2 (B, nf) m."""
+def _over_slots(plan: LiningPlan, h2, increments, f, *, all_faces: bool = False):
+    """f(H (n, B), w (n,)) -> pytree, for every increment (a compiled loop per group of plan.groups, on its
+    first plan.group_faces window faces; all_faces: H and w on all F, the rest being the own layer with
+    weight 0), stacked (n_inc, ...) in the order of increments: h2 (B, nf) m."""
     hT = h2.T
     G = raster(plan, hT)
     hw = hT[plan.win_face]
+    F = hw.shape[0]
 
-    def slot(x):
-        d, nf, K = x
-        return f(*_slot_values(plan, hw, G, d, nf, K))
+    def group(grp, n_face, face, k):
+        def slot(x):
+            H, w = _slot_values(plan, hw, G, n_face, *x)
+            if all_faces:
+                H, w = jnp.concatenate([H, hw[n_face:]]), jnp.pad(w, (0, F - n_face))
+            return f(H, w)
 
-    return jax.lax.map(slot, (increments, plan.slot_nf, plan.slot_k))
+        idx = np.array(grp)
+        return jax.lax.map(slot, (increments[idx], plan.slot_nf[idx], face, k))
+
+    outs = [group(*g) for g in zip(plan.groups, plan.group_faces, plan.samp_face, plan.samp_k)]
+    inverse = np.argsort(np.concatenate([np.array(grp) for grp in plan.groups]))
+    return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs)[inverse], *outs)
 
 
 def _over_sets(f, h, *per_set):
@@ -281,7 +363,7 @@ def lining_values(plan: LiningPlan, h, increments=None):
     sorted face order; increments (n_inc,) m (default plan.increments) -> (H, w), each (..., n_inc, F);
     entries past plan.slot_nf[i] have weight 0."""
     h2, lead = _flat(h)
-    H, w = _over_slots(plan, h2, _increments_of(plan, increments), lambda H, w: (H, w))   # (n_inc, F, B), (n_inc, F)
+    H, w = _over_slots(plan, h2, _increments_of(plan, increments), lambda H, w: (H, w), all_faces=True)   # (n_inc, F, B), (n_inc, F)
     H = jnp.moveaxis(H, -1, 0).reshape(lead + H.shape[:2])
     return H, jnp.broadcast_to(w, lead + w.shape)
 

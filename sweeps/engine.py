@@ -94,6 +94,8 @@ def run_sets(sim: Simulator, trajs, ids, out_dir: str, *, prov: dict, batch_size
     per = max(1, -(-max(batch_size, n_dev) // n_dev))
     columns = (lining_mod.LiningColumns(sim, lining, n_devices=n_dev) if lining is not False
                else lining_mod.no_columns)
+    if lining is not False and not keep_heightmaps:
+        columns.warm_up(per)                        # compiles while the first batch simulates
     total_steps = 0
     for ppc, members in sorted(by_points_per_circle(trajs).items()):
         group = [trajs[i] for i in members]
@@ -101,7 +103,7 @@ def run_sets(sim: Simulator, trajs, ids, out_dir: str, *, prov: dict, batch_size
         steps = [s.n_steps_real for s in group_shapes]
         nv = max([s.n_vertices for s in group_shapes] + [(min_vertices or {}).get(ppc, 0)])
         budget = max(step_budget, padded(max(steps)))
-        for batch in plan_batches(steps, max_sets=per * n_dev, max_steps=budget * n_dev):
+        for batch in plan_batches(steps, max_sets=per * n_dev, max_steps=budget * n_dev, n_devices=n_dev):
             t0 = time.perf_counter()
             out = sim.run_many([group[i] for i in batch], shapes=[group_shapes[i] for i in batch], n_vertices=nv,
                                n_total=budget, per_device=per, n_devices=n_dev,

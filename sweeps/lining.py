@@ -20,10 +20,12 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import threading
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, PartitionSpec
 
 LINING_COLUMNS = ("lining_mean_cm", "lining_std_cm", "lining_nstd", "lining_max_cm", "lining_coverage",
                   "increment_m", "advance_m_per_min")
@@ -143,6 +145,17 @@ def _columns(plan, h, projection_time_s, *, goal: tuple):
     return out
 
 
+@functools.partial(jax.jit, static_argnames=("goal", "chunk"))
+def _columns_of_rows(plan, rows, start, projection_time_s, *, goal: tuple, chunk: int):
+    """`_columns` of `chunk` rows of rows (m, nf) m from row start (traced; start + chunk <= m), or of all m
+    rows padded with empty layers when m < chunk: one compilation per shard shape, whatever the batch."""
+    if rows.shape[0] < chunk:
+        h = jnp.pad(rows, ((0, chunk - rows.shape[0]), (0, 0)))
+    else:
+        h = jax.lax.dynamic_slice_in_dim(rows, start, chunk)
+    return _columns.__wrapped__(plan, h, projection_time_s, goal=goal)
+
+
 class LiningColumns:
     """The lining columns of batches on one Simulator for one LiningSetup (the plan built once).
 
@@ -158,41 +171,87 @@ class LiningColumns:
         self.plan = _plan(sim, setup)
         self.chunk = int(chunk)
         self.goal = (setup.target_mean_cm, float(setup.tol_cm), setup.min_coverage)
+        self._plans: dict = {}
+        self._warming: threading.Thread | None = None
+
+    def _plan_on(self, plan, d):
+        """plan on device d (self.plan's copies are kept: one transfer per device per sweep)."""
+        if plan is not self.plan:
+            return jax.device_put(plan, d)
+        if d not in self._plans:
+            self._plans[d] = jax.device_put(plan, d)
+        return self._plans[d]
+
+    def warm_up(self, rows_per_device: int) -> None:
+        """Compile the device path for shards of rows_per_device rows (Simulator.run_many's per_device) on
+        every device, in a background thread: XLA compiles while the first batch is being simulated, on
+        the core the simulation's own compilation leaves idle. The first call waits for it."""
+        nf = int(self.plan.face_y.shape[0])
+
+        def work():        # empty layers made the way shotsim.simulate.simulate_many makes its output (a
+            # jitted shard_map over the devices, axis "d"), so that their types and shardings are the same
+            mesh = Mesh(np.array(self.devices), ("d",))
+            zeros = lambda: jnp.zeros((int(rows_per_device), nf), jnp.float32)
+            empty = jax.jit(jax.shard_map(zeros, mesh=mesh, in_specs=(), out_specs=PartitionSpec("d")))()
+            for sh in empty.addressable_shards:
+                t = jax.device_put(np.ones(self.chunk, np.float32), sh.device)
+                jax.block_until_ready(_columns_of_rows(self._plan_on(self.plan, sh.device), sh.data, np.int32(0), t,
+                                                       goal=self.goal, chunk=self.chunk))
+
+        self._warming = threading.Thread(target=work, name="lining-warm-up", daemon=True)
+        self._warming.start()
 
     def _dispatch(self, plan, pieces, t_rows):
-        """The columns of rows given as pieces (device, rows (n, nf) numpy or on that device, first row r0), in
-        chunks of self.chunk sets on the piece's device (a short chunk padded with empty layers on it);
-        t_rows: (N,) s per row. Returns dict of (N,)."""
-        C, plans, pending = self.chunk, {}, []
-        for d, rows, r0 in pieces:
-            if d not in plans:
-                plans[d] = jax.device_put(plan, d)
-            for a in range(0, rows.shape[0], C):
-                n = min(C, rows.shape[0] - a)
-                hp = jax.device_put(rows[a:a + n], d)
-                hp = hp if n == C else jnp.pad(hp, ((0, C - n), (0, 0)))
+        """The columns of rows given as pieces (device, rows (m, nf) numpy or on that device, first row r0,
+        n real rows), in chunks of self.chunk sets on the piece's device; t_rows: (N,) s per row. Returns
+        dict of (N,). Fixed shapes, so that no batch compiles anything new: a host chunk is padded with empty
+        layers in numpy; a device chunk is cut inside the jit (`_columns_of_rows`), the last one ending at
+        the piece's end (overlapping the previous one) or padded when the piece is shorter than a chunk."""
+        C, pending = self.chunk, []
+        plans = {d: self._plan_on(plan, d) for d in {p[0] for p in pieces}}
+        for d, rows, r0, n_real in pieces:
+            on_host = isinstance(rows, np.ndarray)
+            for a in range(0, n_real, C):
+                n = min(C, n_real - a)
+                start = a if on_host else max(min(a, rows.shape[0] - C), 0)
                 tp = np.ones(C, np.float32)
-                tp[:n] = t_rows[r0 + a:r0 + a + n]
-                pending.append((r0 + a, n, _columns(plans[d], hp, jax.device_put(tp, d), goal=self.goal)))
-        out = {key: np.zeros(len(t_rows), np.asarray(v).dtype) for key, v in pending[0][2].items()}
-        for a, n, o in pending:
+                m = min(C, rows.shape[0] - start)
+                tp[:m] = t_rows[r0 + start:r0 + start + m]
+                tp = jax.device_put(tp, d)
+                if on_host:
+                    hp = rows[a:a + n] if n == C else np.pad(rows[a:a + n], ((0, C - n), (0, 0)))
+                    o = _columns(plans[d], jax.device_put(hp, d), tp, goal=self.goal)
+                else:
+                    o = _columns_of_rows(plans[d], rows, np.int32(start), tp, goal=self.goal, chunk=C)
+                pending.append((r0 + a, n, a - start, o))
+        got = jax.device_get([o for *_, o in pending])
+        out = {key: np.zeros(len(t_rows), np.asarray(v).dtype) for key, v in got[0].items()}
+        for (a, n, off, _), o in zip(pending, got):
             for key in out:
-                out[key][a:a + n] = np.asarray(o[key])[:n]
+                out[key][a:a + n] = np.asarray(o[key])[off:off + n]
         return out
 
     def _run(self, plan, h, t):
         """h (B, nf) numpy: the chunks round-robin over the devices."""
         C, nd = self.chunk, len(self.devices)
-        pieces = [(self.devices[k % nd], h[a:a + C], a) for k, a in enumerate(range(0, h.shape[0], C))]
+        pieces = [(self.devices[k % nd], h[a:a + C], a, min(C, h.shape[0] - a))
+                  for k, a in enumerate(range(0, h.shape[0], C))]
         return self._dispatch(plan, pieces, t)
 
     def _run_on_devices(self, plan, dh, t):
-        """A DeviceHeightmaps: each device's rows where they lie (no copy to the host); results in the order
-        of dh.pos."""
+        """A DeviceHeightmaps: each device's rows where they lie (no copy to the host), only as far as its
+        last real row (the empty places after it are skipped: a short batch costs what it holds); results
+        in the order of dh.pos."""
         t_rows = np.ones(dh.h.shape[0], np.float32)
         t_rows[dh.pos] = t
-        pieces = [(sh.device, sh.data, sh.index[0].start or 0) for sh in dh.h.addressable_shards]
-        return {k: v[dh.pos] for k, v in self._dispatch(plan, pieces, t_rows).items()}
+        pieces = []
+        for sh in dh.h.addressable_shards:
+            r0 = sh.index[0].start or 0
+            mine = dh.pos[(dh.pos >= r0) & (dh.pos < r0 + sh.data.shape[0])]
+            if mine.size:
+                pieces.append((sh.device, sh.data, r0, int(mine.max()) - r0 + 1))
+        out = self._dispatch(plan, pieces, t_rows)
+        return {k: v[dh.pos] for k, v in out.items()}
 
     def __call__(self, h, projection_time_s, y_lo=None, y_hi=None) -> dict:
         """h: (B, nf) numpy, or a shotsim.simulate.DeviceHeightmaps (Simulator.run_many(heightmaps="device"):
@@ -200,6 +259,9 @@ class LiningColumns:
         from shotsim.lining import lining_reach
         from shotsim.simulate import DeviceHeightmaps
 
+        if self._warming is not None:
+            self._warming.join()
+            self._warming = None
         t = np.asarray(projection_time_s, np.float32)
         if isinstance(h, DeviceHeightmaps):
             out = self._run_on_devices(self.plan, h, t)

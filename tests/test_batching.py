@@ -1,4 +1,5 @@
 """shotsim.batching: the size ladder (padded sizes, its ratio from SHOTSIM_SIZE_LADDER) and the schedulers."""
+import numpy as np
 import pytest
 
 from shotsim import batching
@@ -33,3 +34,25 @@ def test_lpt_and_plan_batches():
     loads = [sum([5, 4, 3, 3, 2, 1][i] for i in g) for g in groups]
     assert sorted(loads) == [9, 9] and sorted(i for g in groups for i in g) == list(range(6))
     assert batching.plan_batches([10, 1, 7, 3], max_sets=2, max_steps=12) == [[0], [2, 3], [1]]
+
+
+def test_plan_batches_keeps_every_device_within_its_budget():
+    """With n_devices, a batch closes before `balance` would give any device more than max_steps / n_devices
+    (else the sweep pads that batch onto a larger shape: a second compilation). The step-sum rule alone
+    lets this batch through: 9 + 8 + 7 = 24 <= 2 x 12, but split over 2 devices one gets 9 + ... > 12."""
+    steps = [9, 8, 7, 6, 5, 4, 3, 2, 2, 1]
+    assert batching.plan_batches(steps, max_sets=4, max_steps=24)[0] == [0, 1, 2]      # the old rule
+    batches = batching.plan_batches(steps, max_sets=4, max_steps=24, n_devices=2)
+    assert sorted(i for b in batches for i in b) == list(range(len(steps)))
+    for b in batches:
+        assert len(b) <= 4
+        _, load = batching.balance([steps[i] for i in b], 2, 2, filler=len(b), filler_steps=0)
+        assert load <= 12, (b, load)
+    assert batches[0] == [0, 1]                   # 9 | 8: 7 fits neither device (16, 15 > 12)
+    assert batching.plan_batches([30, 1], max_sets=4, max_steps=24, n_devices=2) == [[0, 1]]   # too long alone
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        s = [int(x) for x in rng.integers(1, 40, size=30)]
+        for b in batching.plan_batches(s, max_sets=8, max_steps=100, n_devices=2):
+            _, load = batching.balance([s[i] for i in b], 2, 4, filler=len(b), filler_steps=0)
+            assert load <= 50 or len(b) == 1

@@ -284,3 +284,48 @@ def test_plan_errors_and_reach(default_sim, runs):
     h = runs["straight-circles-best"][0]                               # half-width 0.73 m
     short = lining_metrics(lining_plan(dev, lay, [0.4], centre_m=0.0, reach_m=0.5), h)
     assert not bool(short["in_reach"])
+
+
+def test_sample_groups_are_optimal():
+    """The increments' grouping (shotsim.lining._sample_groups) is the least padded cost over every split of
+    the increments, in ascending order, into at most max_groups runs (brute force), and covers each once."""
+    import itertools
+
+    from shotsim.lining import FACE_COST, _sample_groups
+
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        n = int(rng.integers(1, 8))
+        inc = rng.permutation(np.round(0.1 + 0.05 * np.arange(n), 3))
+        reads = [int(x) for x in rng.integers(100, 5000, n)]
+        faces = [int(x) for x in rng.integers(100, 3000, n)]
+        order = list(np.argsort(inc))
+        cost = lambda runs: sum(len(r) * (max(reads[i] for i in r) + FACE_COST * max(faces[i] for i in r)) for r in runs)
+        for G in (1, 2, 3):
+            got = _sample_groups(inc, reads, faces, G)
+            assert sorted(i for g in got for i in g) == list(range(n)) and len(got) <= G
+            best = min(cost([order[a:b] for a, b in zip((0,) + cut, cut + (n,))])
+                       for m in range(min(G, n)) for cut in itertools.combinations(range(1, n), m))
+            assert cost(got) == pytest.approx(best)
+
+
+def test_grouped_reads_equal_one_loop(default_sim, runs):
+    """The plan's shifted reads are pruned to those that can land on the raster and grouped into up to
+    MAX_SAMPLE_GROUPS loops, each on its own widest window: the lining values and metrics equal those of
+    one loop over every increment (max_groups=1), bit for bit, for a grid and for a box; the pruned reads
+    are fewer than the K x window prefix of each increment."""
+    from shotsim.lining import lining_metrics, lining_plan, lining_values
+
+    dev, lay = default_sim.dev, default_sim.layout
+    h = np.stack([runs[n][0] for n in ("straight-circles-best", "zigzag-circles-b")]).astype(np.float32)
+    incs = np.round(0.1 + 0.05 * np.arange(20), 3)
+    for kw in (dict(increments=incs), dict(box=(0.2, 0.9))):
+        grouped = lining_plan(dev, lay, centre_m=0.0, reach_m=REACH_M, **kw)
+        one = lining_plan(dev, lay, centre_m=0.0, reach_m=REACH_M, max_groups=1, **kw)
+        assert len(one.groups) == 1 and len(grouped.groups) == (3 if "increments" in kw else 1)
+        full = int(np.max(np.asarray(grouped.slot_nf) * 2 * np.asarray(grouped.slot_k)))
+        assert grouped.n_samples == one.n_samples < full
+        for key, v in lining_metrics(grouped, h).items():
+            np.testing.assert_array_equal(np.asarray(v), np.asarray(lining_metrics(one, h)[key]), err_msg=key)
+        for a, b in zip(lining_values(grouped, h), lining_values(one, h)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

@@ -114,6 +114,40 @@ def _assert_lining_columns(sim, defn, rows, out_dir):
     on_host, on_device = cols(np.asarray(h), t_proj), cols(DeviceHeightmaps(jax.device_put(h_rows), pos), t_proj)
     for k in LINING_COLUMNS:
         np.testing.assert_array_equal(on_device[k], on_host[k], err_msg=k)
+    # chunks of 3 over a shard of 10 rows whose last real row is 8: chunks at 0, 3, 6 (rows 9 skipped,
+    # 2 empty places read); the device path compiles once for the shard (warm_up), whatever the batch.
+    # The rows are sharded as simulate_many's output is (a jit output on a mesh over the devices, axis "d")
+    from jax.sharding import Mesh, PartitionSpec
+
+    from sweeps.lining import _columns_of_rows
+
+    mesh = Mesh(np.array(jax.devices()[:1]), ("d",))
+    as_output = jax.jit(jax.shard_map(lambda x: x, mesh=mesh, in_specs=PartitionSpec("d"), out_specs=PartitionSpec("d")))
+
+    cols3 = LiningColumns(sim, setup, chunk=3)
+    pos = np.array([8, 0, 2, 3, 4, 5, 6, 7])
+    h_rows = np.zeros((10, h.shape[1]), np.float32)
+    h_rows[pos] = np.asarray(h)
+    cols3.warm_up(10)
+    cols3._warming.join()
+    compiled = _columns_of_rows._cache_size()
+    dh = DeviceHeightmaps(as_output(h_rows), pos)
+    for sub in (slice(None), slice(0, 5)):        # the whole batch, then a short one: rows up to 8 only
+        got = cols3(DeviceHeightmaps(dh.h, pos[sub]), t_proj[sub])
+        for k in LINING_COLUMNS:
+            np.testing.assert_allclose(got[k], on_host[k][sub], rtol=1e-6, atol=1e-9, err_msg=k)
+    real = sim.run_many(trajs, heightmaps="device", per_device=10).heightmaps       # the sweep's own path
+    got = cols3(real, t_proj)
+    for k in LINING_COLUMNS:
+        np.testing.assert_allclose(got[k], on_host[k], rtol=2e-5, atol=1e-6, err_msg=k)
+    assert _columns_of_rows._cache_size() == compiled
+    # a shard longer than a chunk but not a multiple of it: the last chunk ends at the shard's end
+    pos = np.array([9, 0, 1, 2, 3, 4, 5, 6])
+    h_rows = np.zeros((10, h.shape[1]), np.float32)
+    h_rows[pos] = np.asarray(h)
+    got = cols3(DeviceHeightmaps(as_output(h_rows), pos), t_proj)
+    for k in LINING_COLUMNS:
+        np.testing.assert_allclose(got[k], on_host[k], rtol=1e-6, atol=1e-9, err_msg=k)
 
 
 def test_old_format_dataset_is_refused(coarse_scene, tmp_path):
