@@ -3,6 +3,10 @@ float64 ODE reference (shotsim.reference.scheduled_arc), the culled kernel again
 unscheduled results unchanged, gradients of the lining objective in the knots and the off-speed factor
 against float64 central differences, T_end in analytic cases. Small scenes, few compilations."""
 import dataclasses
+import json
+import os
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -162,17 +166,49 @@ BASE_RECORD = dict(steps=141, projection_time_s=70.99533081054688, mean_cm=0.737
                    nstd=1.3422746658325195, max_cm=5.222565174102783, h_sum=38.41841045291591)
 
 
-def test_unscheduled_results_unchanged(sim, circle_runs):
-    """The default set runs the unscheduled code path: its values are those recorded before schedules;
-    knots all 1 run the scheduled path to the same steps and heightmap within float tolerance."""
-    out = sim.run(CIRCLES, CIRCLE_SHAPES)                    # the recorded run's sizes
+_RECORDED_RUN = """
+import json, sys
+import numpy as np
+from shotsim import Simulator, Trajectory, load_scene
+from shotsim.simulate import Shapes
+scene, traj, shapes = load_scene(sys.argv[1]), Trajectory(**json.loads(sys.argv[2])), Shapes(*json.loads(sys.argv[3]))
+out = Simulator(scene).run(traj, shapes)
+h = np.asarray(out.heightmap)
+np.save(sys.argv[4], h)
+print(json.dumps({"steps": int(out.n_steps), "h_sum": float(h.astype(np.float64).sum()),
+                  **{k: float(v) for k, v in out.metrics.items()}}))
+"""
+
+
+def _recorded_run(scene, tmp_path):
+    """sim.run(CIRCLES, CIRCLE_SHAPES) in a child process under the user's XLA flags (conftest.py: the suite
+    itself compiles with LLVM optimisation level 0, whose float32 results may differ in the last bit from
+    the default's, at which the record was made): (metrics dict with steps and h_sum, heightmap (nf,))."""
+    from shotsim.scene import save_scene
+
+    save_scene(scene, tmp_path / "coarse.npz")
+    env = {**os.environ, "XLA_FLAGS": os.environ.get("SHOTSIM_TEST_USER_XLA_FLAGS", "")}
+    args = [str(tmp_path / "coarse.npz"), json.dumps(dataclasses.asdict(CIRCLES)), json.dumps(list(CIRCLE_SHAPES)),
+            str(tmp_path / "h.npy")]
+    done = subprocess.run([sys.executable, "-c", _RECORDED_RUN, *args], env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout.strip().splitlines()[-1]), np.load(tmp_path / "h.npy")
+
+
+def test_unscheduled_results_unchanged(sim, circle_runs, tmp_path):
+    """The default set runs the unscheduled code path: its values are those recorded before schedules (run
+    as a user runs it: XLA's default code generation, in a child process); knots all 1 run the scheduled
+    path to the same steps and heightmap within float tolerance."""
+    rec, h_rec = _recorded_run(sim.scene, tmp_path)          # the recorded run's sizes
+    assert rec["steps"] == BASE_RECORD["steps"]
+    assert rec["projection_time_s"] == BASE_RECORD["projection_time_s"]
+    for k in ("mean_cm", "nstd", "max_cm"):
+        assert rec[k] == pytest.approx(BASE_RECORD[k], rel=1e-7, abs=0), k
+    assert rec["h_sum"] == pytest.approx(BASE_RECORD["h_sum"], rel=1e-7)
+    out = sim.run(CIRCLES, CIRCLE_SHAPES)         # in this process (level 0): within the kernel's reference tolerance
     h = np.asarray(out.heightmap)
     m = {k: float(v) for k, v in out.metrics.items()}
-    assert int(out.n_steps) == BASE_RECORD["steps"]
-    assert m["projection_time_s"] == BASE_RECORD["projection_time_s"]
-    for k in ("mean_cm", "nstd", "max_cm"):
-        assert m[k] == pytest.approx(BASE_RECORD[k], rel=1e-7, abs=0), k
-    assert float(h.astype(np.float64).sum()) == pytest.approx(BASE_RECORD["h_sum"], rel=1e-7)
+    assert int(out.n_steps) == rec["steps"] and np.abs(h - h_rec).max() <= 1e-4 * h_rec.max()
     ones, _ = circle_runs[-1]
     assert int(ones.n_steps) == BASE_RECORD["steps"]
     assert float(ones.metrics["projection_time_s"]) == pytest.approx(m["projection_time_s"], rel=1e-6)
