@@ -100,13 +100,20 @@ def _assert_lining_columns(sim, defn, rows, out_dir):
             float(advance_m_per_min(best["increment_m"][i], row["projection_time_s"])), rel=1e-5)
     assert sum(bool(x) for x in best["meets_goal"]) >= 4                  # the goal is met with real overlap
     assert min(r["increment_m"] for r in rows.values()) < 0.5
+    t_proj = np.array([rows[dataset.run_id(t, sim.scene.mesh_sha256, model)]["projection_time_s"] for t in trajs])
+    _assert_device_columns(sim, setup, trajs, np.asarray(h), t_proj)
+
+
+def _assert_device_columns(sim, setup, trajs, h, t_proj):
+    """sweeps.lining.LiningColumns on layers left on the device equals the same on the host: h (B, nf) m
+    the sets' layers (sorted order), t_proj (B,) s."""
+    from shotsim.simulate import DeviceHeightmaps
+    from sweeps.lining import LINING_COLUMNS, LiningColumns
+
     # the sweep's columns from layers left on the device (rows in another order, two empty places, as
     # Simulator.run_many(heightmaps="device") returns them) equal those of the same layers on the host
-    from shotsim.simulate import DeviceHeightmaps
-    from sweeps.lining import LiningColumns
 
     cols = LiningColumns(sim, setup)
-    t_proj = np.array([rows[dataset.run_id(t, sim.scene.mesh_sha256, model)]["projection_time_s"] for t in trajs])
     rng = np.random.default_rng(0)
     pos = rng.permutation(len(trajs) + 2)[:len(trajs)]
     h_rows = np.zeros((len(trajs) + 2, h.shape[1]), np.float32)
