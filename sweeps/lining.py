@@ -198,8 +198,21 @@ class LiningColumns:
                 jax.block_until_ready(_columns_of_rows(self._plan_on(self.plan, sh.device), sh.data, np.int32(0), t,
                                                        goal=self.goal, chunk=self.chunk))
 
-        self._warming = threading.Thread(target=work, name="lining-warm-up", daemon=True)
+        def quietly():     # an error here (out of memory, say) is met again, and reported, by the first call
+            try:
+                work()
+            except Exception:          # noqa: BLE001
+                pass
+
+        self._warming = threading.Thread(target=quietly, name="lining-warm-up", daemon=True)
         self._warming.start()
+
+    def wait(self) -> None:
+        """Wait for `warm_up`'s compilation (if any) to finish: before the first call, and before a sweep
+        stops (so that no compilation is still running in the background when the process exits)."""
+        if self._warming is not None:
+            self._warming.join()
+            self._warming = None
 
     def _dispatch(self, plan, pieces, t_rows):
         """The columns of rows given as pieces (device, rows (m, nf) numpy or on that device, first row r0,
@@ -259,9 +272,7 @@ class LiningColumns:
         from shotsim.lining import lining_reach
         from shotsim.simulate import DeviceHeightmaps
 
-        if self._warming is not None:
-            self._warming.join()
-            self._warming = None
+        self.wait()
         t = np.asarray(projection_time_s, np.float32)
         if isinstance(h, DeviceHeightmaps):
             out = self._run_on_devices(self.plan, h, t)
