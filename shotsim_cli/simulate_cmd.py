@@ -29,6 +29,7 @@ import os
 import sys
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 from shotsim_cli import output
 from shotsim_cli.args import (add_goal_arguments, add_increment_argument, add_mesh_arguments, cell, check_out_dir,
@@ -77,10 +78,14 @@ def run_simulation(sim, traj, out_dir: str, *, mesh_info: dict, goal=None, incre
     if h.shape != (scene.n_faces,):
         raise RuntimeError(f"heightmap has shape {h.shape}, scene has {scene.n_faces} faces")
     flat = {k: float(v) for k, v in out.metrics.items()}
-    lining = section_lining(sim, traj, out.heightmap, flat["projection_time_s"], goal=goal, increment=increment)
-    write_steps(os.path.join(out_dir, "steps.parquet"), out, n, float(traj.dt))
-    write_heightmap_files(out_dir, scene, h)
-    bounds, profile = write_pictures(out_dir, scene, h.astype(np.float64), flat, traj)
+    # the pictures (matplotlib, ~0.9 s) in a second thread while this one runs the lining's executable and
+    # writes the other files (XLA, pyarrow and file writes release the GIL); metrics.json is still written last
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        pictures = pool.submit(write_pictures, out_dir, scene, h.astype(np.float64), flat, traj)
+        lining = section_lining(sim, traj, out.heightmap, flat["projection_time_s"], goal=goal, increment=increment)
+        write_steps(os.path.join(out_dir, "steps.parquet"), out, n, float(traj.dt))
+        write_heightmap_files(out_dir, scene, h)
+        bounds, profile = pictures.result()
     metrics = {
         "params": traj.to_dict(),
         "steps": n,
