@@ -28,3 +28,12 @@ def describe_devices() -> str:
     import jax
     dev = jax.devices()[0]
     return f"{dev.platform} {getattr(dev, 'device_kind', '')} x{jax.device_count()}  jax {jax.__version__}"
+
+
+def add_step_sample_arguments(ap) -> None:
+    """The flags of the kernel micro-benchmarks' step sample (bench/kernel_profile.py, kernel_variants.py):
+    --scene, --sets Table 1 sets drawn with --seed, the first --max-steps of their flat step list."""
+    ap.add_argument("--scene", help="scene .npz (default: the built-in default tunnel)")
+    ap.add_argument("--sets", type=int, default=16)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--max-steps", type=int, default=40960)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from _common import describe_devices, load_bench_scene
+from _common import add_step_sample_arguments, describe_devices, load_bench_scene
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -211,10 +211,7 @@ def slice_scatter_only(dev, lay, n_sets: int, chunk: int, starts, owner):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scene")
-    ap.add_argument("--sets", type=int, default=16)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--max-steps", type=int, default=40960)
+    add_step_sample_arguments(ap)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--compare", action="store_true", help="time deposit_steps against the row-gather kernel")
     args = ap.parse_args(argv)

@@ -16,19 +16,35 @@ from __future__ import annotations
 import argparse
 import time
 
-from _common import describe_devices, load_bench_scene
+from _common import add_step_sample_arguments, describe_devices, load_bench_scene
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from shotsim import Simulator  # noqa: E402
-from shotsim.geometry import atan2_nonneg, chart_coords, safe_sqrt  # noqa: E402
-from shotsim.kernel import atan2_sq, candidate_slots, deposit_steps, thickness_cm, window_rows  # noqa: E402
+from shotsim.geometry import atan2_sq, chart_coords, safe_sqrt  # noqa: E402
+from shotsim.kernel import candidate_slots, deposit_steps, thickness_cm, window_rows  # noqa: E402
 
 from kernel_profile import flat_steps  # noqa: E402
 
 ATAN_T_MAX = 0.41421356237309503     # tan(22.5 deg): the Cephes core polynomial's range
+
+
+def atan2_nonneg(y, x):
+    """The kernel's atan2 before `atan2_sq` (the variants without "atan1"): atan2(y, x) for y >= 0 with the
+    same Cephes polynomial, its divide and the sqrt before it each used twice (so XLA splits the fusion)."""
+    ax = jnp.abs(x)
+    hi, lo = jnp.maximum(ax, y), jnp.minimum(ax, y)
+    t = lo / jnp.where(hi > 0, hi, 1.0)
+    big = t > ATAN_T_MAX
+    t2 = jnp.where(big, (t - 1.0) / (t + 1.0), t)
+    z = t2 * t2
+    p = ((((8.05374449538e-2 * z - 1.38776856032e-1) * z + 1.99777106478e-1) * z - 3.33329491539e-1) * z
+         * t2 + t2)
+    a = jnp.where(big, p + 0.7853981633974483, p)
+    a = jnp.where(y > ax, 0.5 * jnp.pi - a, a)
+    return jnp.where(x < 0, jnp.pi - a, a)
 
 
 def cheap_alpha(c2, along):
@@ -191,10 +207,7 @@ VARIANTS = {      # name -> (chunk, options)
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scene")
-    ap.add_argument("--sets", type=int, default=16)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--max-steps", type=int, default=40960)
+    add_step_sample_arguments(ap)
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--variants", default="same,alpha,offsets")
     args = ap.parse_args(argv)

@@ -1,6 +1,7 @@
 """Small NaN-safe vector helpers and chart lookups shared by paths and kernels."""
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from shotsim.model import EPS
@@ -70,20 +71,24 @@ def chart_coords(dev, lay, p):
     return theta, p[..., 1]
 
 
-def atan2_nonneg(y, x):
-    """atan2(y, x) for y >= 0 (an angle in [0, pi]) with a polynomial (Cephes atanf, ~1e-7 rad).
-
-    XLA's atan2 on CPU is a scalar library call (~14 ns per element, most of the kernel's time); this is
-    a few fused multiply-adds. Smooth where atan2 is, so gradients match."""
-    ax = jnp.abs(x)
-    hi = jnp.maximum(ax, y)
-    lo = jnp.minimum(ax, y)
-    t = lo / jnp.where(hi > 0, hi, 1.0)                    # in [0, 1]
-    big = t > 0.41421356237309503                           # tan(pi/8): reduce to |t'| <= tan(pi/8)
+def atan2_sq(y2, x):
+    """atan2(sqrt(y2), x) for y2 >= 0, an angle in [0, pi] (rad), with a polynomial (Cephes atanf, ~1e-7 rad):
+    XLA's atan2 on CPU is a scalar library call (~14 ns per element, once most of the kernel's time). Written
+    so that each sqrt, rsqrt and divide has one user: XLA does not duplicate an expensive op into several
+    fusions, and with one user each the kernel's whole face math fuses into one loop instead of five
+    (BENCHMARKS.md "Where the kernel's time goes": 1.26x on the kernel). Finite gradients at y2 = 0."""
+    x2 = x * x
+    y_big = y2 > x2                                        # sqrt(y2) > |x|: hi = sqrt(y2), lo = |x|
+    hi2 = jnp.where(y_big, y2, x2)
+    inv_hi = jax.lax.rsqrt(jnp.where(hi2 > 0, hi2, 1.0))
+    pos = y2 > 0
+    lo = jnp.where(y_big, jnp.abs(x), jnp.where(pos, jnp.sqrt(jnp.where(pos, y2, 1.0)), 0.0))
+    t = lo * inv_hi                                        # in [0, 1]
+    big = t > 0.41421356237309503                          # tan(pi/8): reduce to |t'| <= tan(pi/8)
     t2 = jnp.where(big, (t - 1.0) / (t + 1.0), t)
     z = t2 * t2
     p = ((((8.05374449538e-2 * z - 1.38776856032e-1) * z + 1.99777106478e-1) * z - 3.33329491539e-1) * z
          * t2 + t2)
-    a = jnp.where(big, p + 0.7853981633974483, p)           # atan(lo / hi) in [0, pi/4]
-    a = jnp.where(y > ax, 0.5 * jnp.pi - a, a)              # atan(y / |x|) in [0, pi/2]
+    a = jnp.where(big, p + 0.7853981633974483, p)          # atan(lo / hi) in [0, pi/4]
+    a = jnp.where(y_big, 0.5 * jnp.pi - a, a)              # in [0, pi/2]
     return jnp.where(x < 0, jnp.pi - a, a)

@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 
 from shotsim.device import FACE_COLUMNS
-from shotsim.geometry import chart_coords
+from shotsim.geometry import atan2_sq, chart_coords
 
 STEP_CHUNK = 256          # steps per scan iteration on CPU (cache-sized); accelerators take more at once
 ACCELERATOR_STEP_CHUNK = 4096
@@ -40,35 +40,14 @@ def face_increments(faces, nozzle, axis, volume, model, smooth_cm: float = 0.0):
                              smooth_cm)
 
 
-def atan2_sq(y2, x):
-    """atan2(sqrt(y2), x) for y2 >= 0, an angle in [0, pi] (rad): geometry.atan2_nonneg's polynomial (Cephes
-    atanf, ~1e-7 rad), written so that each sqrt, rsqrt and divide has one user. XLA does not duplicate an
-    expensive op into several fusions; with one user each, the whole face math fuses into one loop instead
-    of five (BENCHMARKS.md "Where the kernel's time goes": 1.26x on the kernel). Finite gradients at y2 = 0."""
-    x2 = x * x
-    y_big = y2 > x2                                        # sqrt(y2) > |x|: hi = sqrt(y2), lo = |x|
-    hi2 = jnp.where(y_big, y2, x2)
-    inv_hi = jax.lax.rsqrt(jnp.where(hi2 > 0, hi2, 1.0))
-    pos = y2 > 0
-    lo = jnp.where(y_big, jnp.abs(x), jnp.where(pos, jnp.sqrt(jnp.where(pos, y2, 1.0)), 0.0))
-    t = lo * inv_hi                                        # in [0, 1]
-    big = t > 0.41421356237309503                          # tan(pi/8): reduce to |t'| <= tan(pi/8)
-    t2 = jnp.where(big, (t - 1.0) / (t + 1.0), t)
-    z = t2 * t2
-    p = ((((8.05374449538e-2 * z - 1.38776856032e-1) * z + 1.99777106478e-1) * z - 3.33329491539e-1) * z
-         * t2 + t2)
-    a = jnp.where(big, p + 0.7853981633974483, p)          # atan(lo / hi) in [0, pi/4]
-    a = jnp.where(y_big, 0.5 * jnp.pi - a, a)              # in [0, pi/2]
-    return jnp.where(x < 0, jnp.pi - a, a)
-
-
 def column_increments(cols, nozzle, axis, volume, model, smooth_cm: float = 0.0):
     """`face_increments` on face columns (structure of arrays): cols is 16 arrays of one shape (..., S)
     in device.FACE_COLUMNS order; nozzle, axis: (..., 3) m / unit, broadcast against the columns' leading
     dimensions (one step per row); volume: () or (..., 1) m^3. Returns (..., S) m.
 
     Everything is elementwise on the columns: XLA turns it into one loop fusion over contiguous arrays
-    (no small matmuls, no strided row reads; atan2_sq keeps each expensive op single-use). The projected-area ratio uses an exact identity
+    (no small matmuls, no strided row reads; geometry.atan2_sq keeps each expensive op single-use). The
+    projected-area ratio uses an exact identity
     instead of building the projected triangle: with w_i = q_i - N and c_i = w_i . z, the triangle
     q_i' = N + w_i h / c_i has area 0.5 h^2 |det(w_0, w_1, w_2)| / (c_0 c_1 c_2), and
     det(w_0, w_1, w_2) = 2 A_C (d . n), so A_S / A_C = h^2 |d . n| / (c_0 c_1 c_2) for any planar triangle.

@@ -61,9 +61,9 @@ def advance_m_per_min(increment_m, projection_time_s):
 
 @functools.partial(jax.tree_util.register_dataclass,
                    data_fields=["face_y", "splat_face", "splat_node", "splat_w", "node_inv", "win_face", "win_dy",
-                                "win_row", "win_a", "increments", "box_lo", "box_hi", "slot_nf", "slot_k",
-                                "samp_face", "samp_k"],
-                   meta_fields=["centre_m", "reach_m", "cell_m", "edge_m", "s0", "y0", "n_s", "n_y", "groups", "group_faces"])
+                                "win_row", "win_a", "increments", "box_lo", "box_hi", "slot_nf", "samp_face", "samp_k"],
+                   meta_fields=["centre_m", "reach_m", "cell_m", "edge_m", "s0", "y0", "n_s", "n_y", "groups",
+                                "group_faces"])
 @dataclasses.dataclass(frozen=True)
 class LiningPlan:
     """Static structure of the lining on one prepared scene (build with `lining_plan`).
@@ -75,9 +75,9 @@ class LiningPlan:
     Window: win_face (F,) sorted-face indices of the faces above ground within the widest window, by
     |y - c|; win_dy (F,) y - c (m); win_row, win_a (F,) raster row below the face and fraction to the next.
     Increments (n_inc,): nominal values (m) and boxes box_lo..box_hi a traced value may take; slot_nf
-    (n_inc,) the window prefix length, slot_k (n_inc,) shifts each side. The shifted reads of each
-    increment: only the (face, k) whose read can land on the raster for some increment in the box
-    (`_sample_table`: the others always read 0, so dropping them changes no sum), window face samp_face
+    (n_inc,) the window prefix length. The shifted reads of each increment: of its K = floor((reach_m +
+    (hi + edge_m) / 2) / lo) shifts each side, only the (face, k) whose read can land on the raster for
+    some increment in the box (`_sample_reads`: the others always read 0, so dropping them changes no sum), window face samp_face
     (int32, ascending) shifted by samp_k (float32, an integer k != 0; 0 marks padding) periods. The
     increments go in `groups` (a tuple of tuples of increment indices, `_sample_groups`), each padded to
     its own busiest member: samp_face[g], samp_k[g] are (len(groups[g]), S_g), and computed on the first
@@ -97,7 +97,6 @@ class LiningPlan:
     box_lo: jax.Array
     box_hi: jax.Array
     slot_nf: jax.Array
-    slot_k: jax.Array
     samp_face: tuple
     samp_k: tuple
     centre_m: float
@@ -196,7 +195,7 @@ def lining_plan(dev, lay, increments=None, *, box=None, centre_m: float | None =
     return LiningPlan(
         face_y=f32(y), splat_face=i32(sp), splat_node=i32(node), splat_w=f32(w), node_inv=f32(node_inv),
         win_face=i32(win), win_dy=f32(dy[win]), win_row=i32(np.floor(uw)), win_a=f32(uw - np.floor(uw)),
-        increments=f32(nominal), box_lo=f32(lo), box_hi=f32(hi), slot_nf=i32(slot_nf), slot_k=i32(slot_k),
+        increments=f32(nominal), box_lo=f32(lo), box_hi=f32(hi), slot_nf=i32(slot_nf),
         samp_face=tuple(i32(f) for f, _ in tables), samp_k=tuple(f32(k) for _, k in tables), centre_m=c,
         reach_m=reach, cell_m=g, edge_m=float(edge_m), s0=s0, y0=y0, n_s=n_s, n_y=n_y, groups=groups,
         group_faces=tuple(max(int(slot_nf[i]) for i in grp) for grp in groups))

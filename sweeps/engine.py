@@ -96,40 +96,33 @@ def run_sets(sim: Simulator, trajs, ids, out_dir: str, *, prov: dict, batch_size
                else lining_mod.no_columns)
     if lining is not False and not keep_heightmaps:
         columns.warm_up(per)                        # compiles while the first batch simulates
+    heightmaps = True if keep_heightmaps else "device" if lining is not False else False
+    total_steps = 0
     try:
-        return _run_groups(sim, trajs, ids, out_dir, shapes, columns, prov=prov, per=per, n_dev=n_dev,
-                           step_budget=step_budget, keep_heightmaps=keep_heightmaps, min_vertices=min_vertices,
-                           heightmaps="device" if lining is not False else False, on_batch=on_batch)
-    finally:
+        for ppc, members in sorted(by_points_per_circle(trajs).items()):
+            group = [trajs[i] for i in members]
+            group_shapes = [shapes[i] for i in members]
+            steps = [s.n_steps_real for s in group_shapes]
+            nv = max([s.n_vertices for s in group_shapes] + [(min_vertices or {}).get(ppc, 0)])
+            budget = max(step_budget, padded(max(steps)))
+            for batch in plan_batches(steps, max_sets=per * n_dev, max_steps=budget * n_dev, n_devices=n_dev):
+                t0 = time.perf_counter()
+                out = sim.run_many([group[i] for i in batch], shapes=[group_shapes[i] for i in batch],
+                                   n_vertices=nv, n_total=budget, per_device=per, n_devices=n_dev,
+                                   heightmaps=heightmaps)
+                m = out.metrics
+                metrics = {**m, **columns(out.heightmaps, m["projection_time_s"], m["section_y_lo_m"],
+                                          m["section_y_hi_m"])}
+                hm = sim.to_mesh_order(out.heightmaps) if keep_heightmaps else None
+                wall = time.perf_counter() - t0
+                dataset.write_batch(out_dir, [group[i] for i in batch], [ids[members[i]] for i in batch], metrics,
+                                    out.steps, provenance={**prov, "batch_wall_s": wall}, heightmaps=hm)
+                total_steps += int(out.steps.sum())
+                if on_batch:
+                    on_batch(len(batch), int(out.steps.sum()), wall)
+    finally:                                        # no compilation left running in the background
         if lining is not False:
             columns.wait()
-
-
-def _run_groups(sim, trajs, ids, out_dir, shapes, columns, *, prov, per, n_dev, step_budget, keep_heightmaps,
-                min_vertices, heightmaps, on_batch) -> int:
-    """run_sets' batches: each points_per_circle group cut longest first within the step budget per
-    device, simulated, given its lining columns and written as one shard. Returns the real steps."""
-    total_steps = 0
-    for ppc, members in sorted(by_points_per_circle(trajs).items()):
-        group = [trajs[i] for i in members]
-        group_shapes = [shapes[i] for i in members]
-        steps = [s.n_steps_real for s in group_shapes]
-        nv = max([s.n_vertices for s in group_shapes] + [(min_vertices or {}).get(ppc, 0)])
-        budget = max(step_budget, padded(max(steps)))
-        for batch in plan_batches(steps, max_sets=per * n_dev, max_steps=budget * n_dev, n_devices=n_dev):
-            t0 = time.perf_counter()
-            out = sim.run_many([group[i] for i in batch], shapes=[group_shapes[i] for i in batch], n_vertices=nv,
-                               n_total=budget, per_device=per, n_devices=n_dev,
-                               heightmaps=True if keep_heightmaps else heightmaps)
-            m = out.metrics
-            metrics = {**m, **columns(out.heightmaps, m["projection_time_s"], m["section_y_lo_m"], m["section_y_hi_m"])}
-            hm = sim.to_mesh_order(out.heightmaps) if keep_heightmaps else None
-            wall = time.perf_counter() - t0
-            dataset.write_batch(out_dir, [group[i] for i in batch], [ids[members[i]] for i in batch], metrics,
-                                out.steps, provenance={**prov, "batch_wall_s": wall}, heightmaps=hm)
-            total_steps += int(out.steps.sum())
-            if on_batch:
-                on_batch(len(batch), int(out.steps.sum()), wall)
     return total_steps
 
 

@@ -323,7 +323,9 @@ def test_grouped_reads_equal_one_loop(default_sim, runs):
         grouped = lining_plan(dev, lay, centre_m=0.0, reach_m=REACH_M, **kw)
         one = lining_plan(dev, lay, centre_m=0.0, reach_m=REACH_M, max_groups=1, **kw)
         assert len(one.groups) == 1 and len(grouped.groups) == (3 if "increments" in kw else 1)
-        full = int(np.max(np.asarray(grouped.slot_nf) * 2 * np.asarray(grouped.slot_k)))
+        K = [np.abs(np.asarray(k)).max(axis=1) for k in grouped.samp_k]              # shifts each side
+        nf = [np.asarray(grouped.slot_nf)[np.array(g)] for g in grouped.groups]
+        full = int(max(np.max(n * 2 * k) for n, k in zip(nf, K)))                    # every (face, k) read
         assert grouped.n_samples == one.n_samples < full
         for key, v in lining_metrics(grouped, h).items():
             np.testing.assert_array_equal(np.asarray(v), np.asarray(lining_metrics(one, h)[key]), err_msg=key)

@@ -184,3 +184,23 @@ def test_gradients_are_finite(coarse_scene):
     g = jax.grad(f, argnums=(0, 1))(jnp.float32(0.5), jnp.float32(0.35))
     assert all(np.isfinite(float(x)) for x in g)
     assert float(g[0]) < 0                          # faster -> thinner
+
+
+def test_atan2_sq_matches_arctan2_with_finite_gradients():
+    """shotsim.geometry.atan2_sq(y2, x) = atan2(sqrt(y2), x) (the kernel's angles) within 3e-7 rad over all
+    four octant cases and the axes, against numpy's float64 arctan2; its gradient is finite at y2 = 0 and x = 0
+    and matches the analytic one elsewhere."""
+    from shotsim.geometry import atan2_sq
+
+    rng = np.random.default_rng(7)
+    y = np.concatenate([rng.uniform(0, 3, 4000), [0.0, 0.0, 1.0, 2.0, 0.0]])
+    x = np.concatenate([rng.uniform(-3, 3, 4000), [1.0, -1.0, 0.0, 2.0, 0.0]])
+    got = np.asarray(atan2_sq(jnp.asarray(y * y, jnp.float32), jnp.asarray(x, jnp.float32)), np.float64)
+    ref = np.arctan2(np.float32(y * y).astype(np.float64) ** 0.5, np.float32(x).astype(np.float64))
+    np.testing.assert_allclose(got, ref, atol=3e-7)
+    g = jax.vmap(jax.grad(atan2_sq, argnums=(0, 1)))
+    f32 = lambda v: jnp.asarray(v, jnp.float32)
+    gy2, gx = (np.asarray(v) for v in g(f32([0.0, 0.0, 0.25]), f32([1.0, 0.0, -0.5])))
+    assert np.all(np.isfinite(gy2)) and np.all(np.isfinite(gx))
+    # d/dx atan2(r, x) = -r / (r^2 + x^2); d/dy2 = x / (2 r (r^2 + x^2)) at r = 0.5, x = -0.5
+    assert gx[2] == pytest.approx(-0.5 / 0.5, rel=1e-5) and gy2[2] == pytest.approx(-0.5 / (2 * 0.5 * 0.5), rel=1e-5)
