@@ -12,8 +12,8 @@
   ladder itself is tested with explicit ratios; results never depend on it (padding is masked).
 - One thread of LLVM code generation per XLA compilation (`--xla_cpu_parallel_codegen_split_count=1` in
   XLA_FLAGS, see below), since two workers already fill the two cores; and LLVM's optimisation level 0
-  (`--xla_backend_optimization_level=0`, see below): the tests run XLA's same fused programs with less
-  optimised machine code, which compiles in about half the time. A user's own setting of either is kept.
+  (`--xla_backend_optimization_level=0`, see below): the tests run less optimised machine code, which
+  compiles in about half the time. A user's own setting of either is kept.
 - Test files in the order HEAVY_FIRST (the slowest files first, then the rest as collected): `make test`
   runs them on 2 workers, a file at a time each (pytest-xdist --dist loadfile --no-loadscope-reorder, so that
   xdist keeps this order), and longest-first keeps one worker from finishing a heavy file alone at the end.
@@ -44,9 +44,9 @@ os.environ.setdefault("SHOTSIM_SIZE_LADDER", "4")      # 4 rather than 2: 409 s 
 # tests pass the same either way. A user's own setting of the flag is left alone.
 if "xla_cpu_parallel_codegen_split_count" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_parallel_codegen_split_count=1").strip()
-# LLVM's optimisation of the machine code XLA:CPU generates (not XLA's own HLO passes: fusion, layout and
-# the program are the same), level 0 in the tests: the suite is compile-bound, and level 0 halves LLVM's
-# share (test_offset.py 48 s -> 30 s, test_kernel.py + test_lining.py 46 s -> 32 s on 2 workers) while the
+# The optimisation level XLA:CPU hands to LLVM for the machine code it generates (the HLO was not compared
+# between levels), level 0 in the tests: the suite is compile-bound and level 0 compiles much faster
+# (test_offset.py 48 s -> 30 s; test_kernel.py + test_lining.py 46 s -> 32 s on 2 workers), while the
 # compiled code, slower per step, still finishes these small cases sooner. Users keep XLA's default. Every
 # test passes at the default level too: `XLA_FLAGS=--xla_backend_optimization_level=2 make test` (BENCHMARKS.md).
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
