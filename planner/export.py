@@ -108,12 +108,25 @@ def flow_dict(traj, follows_speed: bool | None = None, settings=None) -> dict:
 
 def execution_targets(sections, *, speed: float, approach_speed: float = APPROACH_SPEED_MPS,
                       zone_m: float = ZONE_M, max_via_step_rad: float = MAX_VIA_STEP_RAD,
-                      robot=None, flange_T_tcp=None, knots=()) -> list[dict]:
+                      robot=None, flange_T_tcp=None, knots=(), leave=None) -> list[dict]:
     """The ordered target list of the plan (see module doc). sections: [SectionPlan]. Via points need robot
     and flange_T_tcp (for their poses); without them joint moves are not split. knots: the speed schedule's
-    k(sigma) knots (target_speeds; () = the constant speed), or one tuple per section (knots_of)."""
+    k(sigma) knots (target_speeds; () = the constant speed), or one tuple per section (knots_of). leave:
+    {section position: [(6,) rad]}: joint-move vias after that section's last target, before the car moves
+    (a checked transit's corners, planner.touchup_plan)."""
     out = []
     prev_q = None
+
+    def vias(sp, q, upto: bool):
+        """The joint-space via points of the joint move prev_q -> q (spray off), q itself too when upto."""
+        n = int(np.ceil(np.max(np.abs(q - prev_q)) / max_via_step_rad))
+        for i in range(1, n + int(upto)):
+            qv = prev_q + (q - prev_q) * i / n
+            out.append({"pose": _mat(sp.W_T_base @ robot.base_T_tcp(qv, flange_T_tcp)),
+                        "joints": qv.tolist(), "motion": "joint", "spray": False,
+                        "speed_mps": approach_speed, "zone_m": zone_m, "section": sp.index, "via": True,
+                        "correction": "none"})
+
     for i_sec, sp in enumerate(sections):
         jm = set(int(k) for k in sp.joint_moves)
         v_lin = target_speeds(sp, speed, knots_of(knots, i_sec))
@@ -121,18 +134,18 @@ def execution_targets(sections, *, speed: float, approach_speed: float = APPROAC
             joint = k == 0 or k in jm
             q = np.asarray(sp.q[k], float)
             if joint and prev_q is not None and robot is not None:
-                n = int(np.ceil(np.max(np.abs(q - prev_q)) / max_via_step_rad))
-                for i in range(1, n):
-                    qv = prev_q + (q - prev_q) * i / n
-                    out.append({"pose": _mat(sp.W_T_base @ robot.base_T_tcp(qv, flange_T_tcp)),
-                                "joints": qv.tolist(), "motion": "joint", "spray": False,
-                                "speed_mps": approach_speed, "zone_m": zone_m, "section": sp.index, "via": True,
-                                "correction": "none"})
+                vias(sp, q, False)
             out.append({"pose": _mat(sp.W_T_tcp[k]), "joints": q.tolist(),
                         "motion": "joint" if joint else "linear", "spray": not joint,
                         "speed_mps": approach_speed if joint else float(v_lin[k]),
                         "zone_m": 0.0 if joint else zone_m, "section": sp.index, "via": False,
                         "correction": str(sp.correction[k])})
+            prev_q = q
+        for q in (leave or {}).get(i_sec, ()):       # transit vias before the car moves on (spray off)
+            q = np.asarray(q, float)
+            if robot is None:
+                raise ValueError("transit vias (leave) need robot and flange_T_tcp for their poses")
+            vias(sp, q, True)
             prev_q = q
     return out
 

@@ -5,6 +5,7 @@ the execution plan and its files (plan.json, joints.csv, Shotcrete.mod, report.t
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import math
@@ -122,42 +123,78 @@ def plan_sections(scene, traj, robot, cell, options: PlanOptions | None = None, 
     the queries) and, with roll "fastest", 'roll' (the other offsets planned and compared). Raises
     planner.search.NoSolution (an InputError, one line) when no plan exists, InputError for a bad roll.
     """
-    from concurrent.futures import ThreadPoolExecutor
+    from planner.mesh_path import Wall, section_paths
 
-    o = dataclasses.replace(options or PlanOptions(), **overrides)
+    o = _checked(dataclasses.replace(options or PlanOptions(), **overrides))
+    tm = _stage_timings(timings)
+    car_ys = [cell.car_y - s * o.increment for s in range(int(o.sections))]
+    with _collision_worlds(robot, cell, scene, car_ys, o.collisions) as worlds:   # built meanwhile
+        t0 = time.perf_counter()
+        wall = wall or Wall.from_scene(scene)
+        paths = section_paths(wall, traj, sections=o.sections, increment=o.increment, ground_z=scene.ground_z,
+                              g0=o.g0)
+        tm["path"] += time.perf_counter() - t0
+        return _plan_paths(paths, car_ys, [traj.speed] * len(paths), robot, cell, o, worlds, tm)
+
+
+def plan_paths(scene, paths, car_ys, robot, cell, options: PlanOptions | None = None, *, speeds,
+               timings: dict | None = None) -> list[SectionPlan]:
+    """The planner pipeline from given mesh paths on: §3.5 wrist rule + §3.4 correction -> linear-move graph ->
+    search with lazy collision checks, one SectionPlan per path (plan_sections' steps after the path).
+
+    paths: [planner.mesh_path.MeshPath] (its `section` is the SectionPlan's index); car_ys: the car's position
+    along the tunnel for each path, m; speeds: the TCP speed of each path's linear moves, m/s (the time cost and
+    the roll choice read it). options: PlanOptions (its sections / increment unused). timings as plan_sections.
+    Raises planner.search.NoSolution (one line) when a path has no plan, InputError for a bad roll."""
+    o = _checked(options or PlanOptions())
+    if not (len(paths) == len(car_ys) == len(speeds)):
+        raise ValueError(f"{len(paths)} paths, {len(car_ys)} car positions, {len(speeds)} speeds")
+    tm = _stage_timings(timings)
+    with _collision_worlds(robot, cell, scene, car_ys, o.collisions) as worlds:
+        return _plan_paths(paths, car_ys, speeds, robot, cell, o, worlds, tm)
+
+
+def _checked(o: PlanOptions) -> PlanOptions:
     if o.roll not in ROLLS:
         raise InputError(f"roll must be one of {', '.join(ROLLS)}, got {o.roll!r}")
+    return o
+
+
+def _stage_timings(timings: dict | None) -> dict:
     tm = timings if timings is not None else {}
     for k in ("path", "ik", "correction", "collisions", "search"):
         tm.setdefault(k, 0.0)
-    # the coal worlds (BVH of the whole mesh) build in a background thread meanwhile
-    pool = ThreadPoolExecutor(max_workers=1) if o.collisions else None
-    worlds = {s: pool.submit(collision_checker, robot, cell, scene, cell.car_y - s * o.increment)
-              for s in range(int(o.sections))} if o.collisions else {}
+    return tm
+
+
+@contextlib.contextmanager
+def _collision_worlds(robot, cell, scene, car_ys, collisions: bool):
+    """[future of collision_checker] per car position, built in a background thread (the coal worlds: BVH of
+    the whole mesh) while the caller goes on; None without collision checks."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    if not collisions:
+        yield None
+        return
+    pool = ThreadPoolExecutor(max_workers=1)
+    worlds = [pool.submit(collision_checker, robot, cell, scene, float(y)) for y in car_ys]
     try:
-        return _plan_sections(scene, traj, robot, cell, o, worlds, wall, tm)
+        yield worlds
     finally:
-        if pool is not None:
-            for f in worlds.values():
-                f.cancel()
-            pool.shutdown(wait=True)
+        for f in worlds:
+            f.cancel()
+        pool.shutdown(wait=True)
 
 
-def _plan_sections(scene, traj, robot, cell, o: PlanOptions, worlds, wall, tm):
-    from planner.mesh_path import Wall, section_paths
-
-    t0 = time.perf_counter()
-    wall = wall or Wall.from_scene(scene)
-    paths = section_paths(wall, traj, sections=o.sections, increment=o.increment, ground_z=scene.ground_z, g0=o.g0)
-    tm["path"] += time.perf_counter() - t0
+def _plan_paths(paths, car_ys, speeds, robot, cell, o: PlanOptions, worlds, tm):
     out, order = [], ROLL_OFFSETS_DEG
-    for mp in paths:
-        car_y = cell.car_y - mp.section * o.increment
+    for i, mp in enumerate(paths):
+        car_y, speed, world = float(car_ys[i]), float(speeds[i]), None if worlds is None else worlds[i]
         failure, sp = None, None
-        plan_at = lambda r, b: _plan_section(mp, _rolled(mp.W_T_tcp, r), car_y, r, robot, cell, traj,
-                                             dataclasses.replace(o, breaks=b), worlds, tm)
+        plan_at = lambda r, b: _plan_section(mp, _rolled(mp.W_T_tcp, r), car_y, r, robot, cell, speed,
+                                             dataclasses.replace(o, breaks=b), world, tm)
         if o.roll == "fastest" and not out:
-            sp = _fastest_roll(plan_at, robot, cell, traj, o.breaks, o.lookahead_m, tm)
+            sp = _fastest_roll(plan_at, robot, cell, speed, o.breaks, o.lookahead_m, tm)
             if sp is not None:
                 order = (sp.roll_deg,) + tuple(r for r in ROLL_OFFSETS_DEG if r != sp.roll_deg)
         # the spray is axisymmetric: turning every target about its z is free. With breaks allowed, every roll
@@ -197,7 +234,7 @@ def roll_cost(robot, cell, sp, speed: float, lookahead_m: float | None = None) -
     return float(np.sum(dl / np.minimum(speed, b.v_max) - dl / speed))
 
 
-def _fastest_roll(plan_at, robot, cell, traj, breaks, lookahead_m, tm):
+def _fastest_roll(plan_at, robot, cell, speed, breaks, lookahead_m, tm):
     """The first section planned at every ROLL_CHOICES_DEG offset (without breaks where one plans so, else
     with them), the one with the fewest breaks and then the least roll_cost; None when none plans."""
     from planner.search import NoSolution
@@ -209,7 +246,7 @@ def _fastest_roll(plan_at, robot, cell, traj, breaks, lookahead_m, tm):
                 sp = plan_at(r, brk)
             except NoSolution:
                 continue
-            key = (len(sp.joint_moves), roll_cost(robot, cell, sp, traj.speed, lookahead_m))
+            key = (len(sp.joint_moves), roll_cost(robot, cell, sp, speed, lookahead_m))
             log.info("roll %g deg: %d breaks, +%.1f s at the robot's limits", r, *key)
             if best is None or key < best[0]:
                 best = (key, sp)
@@ -229,8 +266,9 @@ def _rolled(W_T_tcp, roll_deg: float) -> np.ndarray:
     return W_T_tcp @ Rz
 
 
-def _plan_section(mp, T_path, car_y, roll, robot, cell, traj, o: PlanOptions, worlds, tm) -> "SectionPlan":
-    """One section with the path's frames T_path rolled by roll deg, its breaks o.breaks (this pass's)."""
+def _plan_section(mp, T_path, car_y, roll, robot, cell, speed, o: PlanOptions, world, tm) -> "SectionPlan":
+    """One section with the path's frames T_path rolled by roll deg, its breaks o.breaks (this pass's), at the
+    TCP speed (m/s); world: the future of its collision function (None: no checks)."""
     from planner.ik import ik_tcp
     from planner.reach import correct_poses
     from planner.search import linear_graph, search
@@ -255,13 +293,13 @@ def _plan_section(mp, T_path, car_y, roll, robot, cell, traj, o: PlanOptions, wo
         raise Unreachable(f"section {mp.section} (y0 {mp.y0:.3f} m): none of the {len(T)} targets is reachable "
                          f"by the {robot.name} with the car at y {car_y:.3f} m, in any orientation tried")
     t0 = time.perf_counter()
-    collide = _Timed(worlds[mp.section].result()) if worlds else None
+    collide = _Timed(world.result()) if world is not None else None
     if collide is not None and collide.fn is None:
         collide = None
         log.warning("planner.collision is not available: no collision checks")
     tm["collisions"] += time.perf_counter() - t0
     t0 = time.perf_counter()
-    g = linear_graph(lambda X: ik_tcp(robot, cell, X, car_y), T[reach], speed=traj.speed, v_max=robot.v_max)
+    g = linear_graph(lambda X: ik_tcp(robot, cell, X, car_y), T[reach], speed=speed, v_max=robot.v_max)
     c0 = collide.seconds if collide is not None else 0.0
     try:
         r = search(g, o.method, cost=o.cost, collide=collide, breaks=o.breaks, v_max=robot.v_max)

@@ -6,9 +6,11 @@ patches only.
 2. Deficit map: target minus measured where positive (unmeasured faces: none).
 3. Patches: the cells of PATCH_CELL_M of the unrolled wall (planner.layer_cells' chart) whose mean deficit
    exceeds MIN_DEFICIT_M, joined by 4-neighbour connectivity.
-4. One pass per patch: horizontal rows ROW_M apart over the patch (INSET_M inside its edges, which the spray's
-   footprint reaches), the TCP on the wall (the scene's chart), the attack axis along the inward normal, the
-   pump flowing continuously at `flow_lps`.
+4. One pass per patch: horizontal rows ROW_M apart over the patch, an inset inside its edges (the spray's
+   footprint reaches beyond the TCP), the TCP on the wall (the scene's chart), the attack axis along the inward
+   normal, the pump flowing continuously at `flow_lps`. The inset is the first of INSETS_M whose overspray (the
+   pass's deposit outside the patch, a share of all it deposits) is at most OVERSPRAY_MAX, else the last: a
+   larger inset leaves the patch's edge thinner (the per-m² rules judge it) and wastes less concrete.
 5. Speed: the layer a pass adds is linear in 1 / speed (its rebound on concrete reads the measured layer); each
    pass's speed puts the patch's missing volume in place on the patch's faces, within SPEED_RANGE_MPS (a patch
    that needs more is passed several times).
@@ -32,7 +34,8 @@ MIN_DEFICIT_M = 0.001
 PATCH_CELL_M = 0.25
 ROW_M = 0.15
 POINT_M = 0.05
-INSET_M = 0.08
+INSETS_M = (0.08, 0.12, 0.16, 0.2, 0.25)
+OVERSPRAY_MAX = 0.01
 SPEED_RANGE_MPS = (0.05, 1.0)
 UNIT_SPEED_MPS = 0.3
 DT_S = 0.2
@@ -96,15 +99,15 @@ def _wall_points(scene, theta, y):
     return scene.chart_point(theta, y, r), n / np.linalg.norm(n, axis=1, keepdims=True)
 
 
-def pass_path(scene, faces) -> tuple:
+def pass_path(scene, faces, inset_m: float = INSETS_M[0]) -> tuple:
     """(tcp (n, 3), axis (n, 3), s range, y range) of a patch's raster (step 4): rows of constant arc s ROW_M apart,
-    INSET_M inside the patch's arc extent, each row over the y extent of the patch's faces within ROW_M / 2 of it
-    (INSET_M inside it), alternating in direction."""
+    inset_m (m) inside the patch's arc extent, each row over the y extent of the patch's faces within ROW_M / 2 of
+    it (inset_m inside it), alternating in direction."""
     from planner.layer_cells import face_chart
 
     ch = face_chart(scene.face_centroids, scene.axis_xz)
     s, y = ch.s[faces], ch.y[faces]
-    s_lo, s_hi = s.min() + INSET_M, s.max() - INSET_M
+    s_lo, s_hi = s.min() + inset_m, s.max() - inset_m
     n_rows = max(int(np.ceil((s_hi - s_lo) / ROW_M)), 1)
     rows = np.linspace(s_lo, s_hi, n_rows + 1) if s_hi > s_lo else np.array([0.5 * (s.min() + s.max())])
     order = np.argsort(ch.s)
@@ -114,7 +117,7 @@ def pass_path(scene, faces) -> tuple:
         band = np.abs(s - sv) <= 0.5 * ROW_M
         if not band.any():
             continue
-        lo, hi = max(y[band].min() + INSET_M, y_min), min(y[band].max() - INSET_M, y_max)
+        lo, hi = max(y[band].min() + inset_m, y_min), min(y[band].max() - inset_m, y_max)
         if hi <= lo:
             lo = hi = float(np.clip(0.5 * (y[band].min() + y[band].max()), y_min, y_max))
         ys = np.linspace(lo, hi, max(int(np.ceil((hi - lo) / POINT_M)) + 1, 2))
@@ -169,8 +172,14 @@ def plan_passes(sim, measured_m, target_m, mask, params, *, flow_lps: float) -> 
     layer0 = np.nan_to_num(measured_m)
     out, added = [], np.zeros(scene.n_faces)
     for k, faces in enumerate(patches(scene, deficit)):
-        tcp, axis, s_rng, y_rng = pass_path(scene, faces)
-        unit = predict_layer(sim, _steps(tcp, axis, UNIT_SPEED_MPS, flow_lps), params, layer0)
+        inside = np.zeros(scene.n_faces, bool)
+        inside[faces] = True
+        for inset in INSETS_M:
+            tcp, axis, s_rng, y_rng = pass_path(scene, faces, inset)
+            unit = predict_layer(sim, _steps(tcp, axis, UNIT_SPEED_MPS, flow_lps), params, layer0)
+            dep = unit * scene.face_areas
+            if np.sum(dep[~inside]) <= OVERSPRAY_MAX * np.sum(dep):
+                break
         need = faces[unit[faces] > 1e-5]
         if need.size == 0:
             continue
@@ -189,8 +198,9 @@ def plan_passes(sim, measured_m, target_m, mask, params, *, flow_lps: float) -> 
 def touchup(sim, measured_m, goal, params, *, mask=None, flow_lps: float = 4.0) -> dict:
     """Plan the touch-up of a measured layer (nf,) m mesh order (NaN: unmeasured) on sim's scene to meet goal
     (steps 1-6). Returns {passes, target_m, predicted_m, before, after (judge), added_m3 (pumped), missing_m3,
-    missing_with_rebound_m3 (the missing volume over the model's deposited share e (1 - R) of each face: its
-    predicted rebound and the efficiency's loss), in_place_m3}. TouchupError when the goal has no minimum, or when the predicted
+    missing_over_rebound_m3 (the missing volume over 1 - R of each face: plus its predicted rebound),
+    missing_with_rebound_m3 (over the model's deposited share e (1 - R): the efficiency's loss too),
+    in_place_m3}. TouchupError when the goal has no minimum, or when the predicted
     layer still fails it at the highest target."""
     scene = sim.scene
     wall = scene.face_centroids[:, 2] > scene.ground_z + 0.01
@@ -200,7 +210,8 @@ def touchup(sim, measured_m, goal, params, *, mask=None, flow_lps: float = 4.0) 
     if before["passes"]:
         z = np.zeros(scene.n_faces)
         return {"passes": [], "target_m": z, "predicted_m": np.nan_to_num(measured_m), "before": before,
-                "after": before, "added_m3": 0.0, "missing_m3": 0.0, "missing_with_rebound_m3": 0.0, "in_place_m3": 0.0}
+                "after": before, "added_m3": 0.0, "missing_m3": 0.0, "missing_over_rebound_m3": 0.0,
+                "missing_with_rebound_m3": 0.0, "in_place_m3": 0.0}
     level = lo_cm / 100 + TARGET_MARGIN_M
     top = max(level, (mean_cm or 0.0) / 100 + TARGET_MARGIN_M)
     while True:
@@ -221,6 +232,7 @@ def touchup(sim, measured_m, goal, params, *, mask=None, flow_lps: float = 4.0) 
     missing = float(np.sum(deficit * a))
     return {"passes": passes, "target_m": target, "predicted_m": after_m, "before": before, "after": after,
             "added_m3": float(sum(p.volume_m3 for p in passes)), "missing_m3": missing,
+            "missing_over_rebound_m3": float(np.sum(deficit * a / np.maximum(1.0 - r, 1e-3))),
             "missing_with_rebound_m3": float(np.sum(deficit * a / np.maximum(e * (1.0 - r), 1e-3))),
             "in_place_m3": float(np.sum(added * a))}
 

@@ -7,8 +7,12 @@ docs/calibrate.md "Touch-up").
 --measured: a `shotsim measure` output (its mesh.ply is the scene); --model: the (calibrated) spray model.
 
 Outputs in DIR: passes.csv (pass, tcp_x, tcp_y, tcp_z, axis_x, axis_y, axis_z, speed_mps, repeats: the TCP
-path of every pass), predicted.npy ((nf,) float32 m, the layer after the touch-up, mesh face order) and
-touchup.json (before and after judged by the requirement, the passes, the concrete, the robot check) last.
+path of every pass), predicted.npy ((nf,) float32 m, the layer after the touch-up, mesh face order), the plan
+for the robot (planner.touchup_plan: the passes joined into one plan through the planner's checks; the files
+of `shotsim plan`: plan.json, joints.csv, Shotcrete.mod, report.txt; `shotsim send DIR` sends it), executed.npy
+(the layer after the plan executed by the emulator's motion model, robot_link.offline) and touchup.json
+(before, after and executed judged by the requirement, the passes, the concrete, the robot check, the plan)
+last. Without a pass (the layer already passes) there is no plan.
 """
 from __future__ import annotations
 
@@ -19,6 +23,7 @@ from shotsim_cli.args import add_require_arguments, check_out_dir, require_from_
 from shotsim_cli.model_flags import add_model_argument, model_from_args
 
 OUTPUT_FILES = ("passes.csv", "predicted.npy", "touchup.json")
+PLAN_OUTPUT_FILES = ("plan.json", "joints.csv", "Shotcrete.mod", "report.txt", "executed.npy")
 
 
 def add_arguments(p) -> None:
@@ -47,13 +52,49 @@ def _write_passes(path: str, passes) -> None:
                 w.writerow([k] + [f"{v:.6f}" for v in (*q, *a)] + [f"{p.speed_mps:.4f}", p.repeats])
 
 
+def _plan_and_execute(args, scene, sim, mesh_info, r, params, th, goal, mask, say) -> dict:
+    """Join the passes into a plan (planner.touchup_plan), write its files into args.out, execute it in
+    virtual time over the measured layer: touchup.json's `plan`, `executed` and `robot` entries."""
+    import numpy as np
+
+    from planner.export import write_plan
+    from planner.touchup import judge
+    from planner.touchup_plan import plan_touchup, touchup_plan_dict
+    from results.executable import execute_over_layer
+    from results.export import write_npy
+
+    timings = {}
+    tp = plan_touchup(scene, r["passes"], flow_lps=args.flow_lps, collisions=not args.no_collisions,
+                      timings=timings)
+    plan = touchup_plan_dict(tp, mesh_info=mesh_info, timings=timings)
+    write_plan(args.out, plan, tp.sections, tp.robot, title=f"touch-up of {args.measured}")
+    layer0 = np.nan_to_num(th)
+    added, pumped, run = execute_over_layer(sim, plan, params, layer0)
+    write_npy(os.path.join(args.out, "executed.npy"), (layer0 + added).astype(np.float32))
+    executed = judge(scene, np.where(mask, layer0 + added, np.nan), goal, mask)
+    say(f"plan     {len(plan['targets'])} targets in {len(tp.sections)} pass(es), "
+        f"{len(tp.transits)} transit(s); executed in {run.robot_time_s:.1f} s robot time")
+    robot = [{"patch": int(p.patch), "targets": int(len(sp.q) + len(sp.unreachable)),
+              "reachable": float(len(sp.q) / max(len(sp.q) + len(sp.unreachable), 1)),
+              "reachable_corrected": float(len(sp.q) / max(len(sp.q) + len(sp.unreachable), 1)),
+              "car_y_m": float(sp.car_y)} for p, sp in zip(tp.passes, tp.sections)]
+    a = scene.face_areas
+    return {"robot": robot, "executed": {**executed, "pumped_m3": pumped,
+                                         "in_place_m3": float(np.sum(added * a)),
+                                         "robot_time_s": float(run.robot_time_s),
+                                         "joint_fallbacks": int(run.fallbacks)},
+            "plan": {"targets": len(plan["targets"]), "sections": len(tp.sections), "transits": tp.transits,
+                     "unreachable": len(plan["unreachable"]), "joint_moves": plan["search"]["joint_moves"],
+                     "slowdowns": {k: v for k, v in plan["slowdowns"].items() if k != "stretches"}}}
+
+
 def run(args) -> int:
     import math
 
     import numpy as np
 
     from planner.scene_cache import load_scene_for
-    from planner.touchup import robot_check, touchup
+    from planner.touchup import touchup
     from results.export import write_json, write_npy
     from shotsim import Simulator
     from shotsim.errors import InputError
@@ -68,35 +109,44 @@ def run(args) -> int:
     mesh = os.path.join(args.measured, "mesh.ply")
     if not os.path.isfile(mesh):
         raise InputError(f"{args.measured}: no mesh.ply (the output of shotsim measure)")
-    scene, _ = load_scene_for(mesh, say=say)
+    scene, info = load_scene_for(mesh, say=say)
     meas = read_measured(args.measured, scene)
     sim = Simulator(scene, model, params=params)
     th = np.where(meas.mask, meas.thickness_m, np.nan)
     r = touchup(sim, th, goal, params, flow_lps=args.flow_lps)
-    robot = robot_check(scene, r["passes"], collisions=not args.no_collisions)
     os.makedirs(args.out, exist_ok=True)
     _write_passes(os.path.join(args.out, "passes.csv"), r["passes"])
     write_npy(os.path.join(args.out, "predicted.npy"), r["predicted_m"].astype(np.float32))
+    mask = meas.mask & (scene.face_centroids[:, 2] > scene.ground_z + 0.01)
+    ran = _plan_and_execute(args, scene, sim, info, r, params, th, goal, mask, say) if r["passes"] else \
+        {"robot": [], "executed": None, "plan": None}
     doc = {"measured": os.path.abspath(args.measured), "require": goal.describe(), "before": r["before"],
-           "after": r["after"], "target_cm": float(r["target_m"].max() * 100),
-           "concrete": {k: r[k] for k in ("added_m3", "missing_m3", "missing_with_rebound_m3", "in_place_m3")},
+           "after": r["after"], "executed": ran["executed"], "target_cm": float(r["target_m"].max() * 100),
+           "concrete": {k: r[k] for k in ("added_m3", "missing_m3", "missing_with_rebound_m3", "in_place_m3",
+                                          "missing_over_rebound_m3")},
            "passes": [{"patch": p.patch, "faces": int(len(p.faces)), "targets": int(len(p.tcp)),
                        "speed_mps": p.speed_mps, "repeats": p.repeats, "volume_m3": p.volume_m3,
                        "missing_m3": p.missing_m3, "y_m": list(p.y_m), "s_m": list(p.s_m)} for p in r["passes"]],
-           "robot": robot, "files": list(OUTPUT_FILES)}
+           "robot": ran["robot"], "plan": ran["plan"],
+           "files": list(OUTPUT_FILES) + (list(PLAN_OUTPUT_FILES) if r["passes"] else [])}
     c = doc["concrete"]
-    doc["concrete"]["ratio"] = c["added_m3"] / c["missing_with_rebound_m3"] if c["missing_with_rebound_m3"] else None
+    c["ratio"] = c["added_m3"] / c["missing_with_rebound_m3"] if c["missing_with_rebound_m3"] else None
+    c["ratio_strict"] = c["added_m3"] / c["missing_over_rebound_m3"] if c["missing_over_rebound_m3"] else None
     write_json(os.path.join(args.out, "touchup.json"), doc)
     if args.json:
         output.emit_json(doc)
         return 0
-    b, a = r["before"], r["after"]
-    lines = [f"after    {'passes' if a['passes'] else 'fails'} {doc['require']}: mean {a['mean_cm']:.2f} cm, per-m² "
-             f"min {a['min_m2_cm']:.2f} cm (before: {'passes' if b['passes'] else 'fails'}, mean {b['mean_cm']:.2f}, "
+    b, a, ex = r["before"], r["after"], ran["executed"]
+    verdict = lambda j: f"{'passes' if j['passes'] else 'fails'} {doc['require']}: mean {j['mean_cm']:.2f} cm, " \
+                        f"per-m² min {j['min_m2_cm']:.2f} cm"
+    lines = [f"after    {verdict(a)} (before: {'passes' if b['passes'] else 'fails'}, mean {b['mean_cm']:.2f}, "
              f"min {b['min_m2_cm']:.2f} cm)",
              f"passes   {len(r['passes'])} over the thin patches: {c['added_m3']:.3f} m³ pumped for {c['missing_m3']:.3f} "
-             f"m³ missing ({c['missing_with_rebound_m3']:.3f} m³ with its rebound)",
+             f"m³ missing ({c['missing_over_rebound_m3']:.3f} m³ with its rebound, "
+             f"{c['missing_with_rebound_m3']:.3f} m³ with the efficiency's loss too)",
              "robot    " + ", ".join(f"pass {x['patch']}: {100 * x['reachable_corrected']:.0f} % of {x['targets']} "
-                                     "targets reachable" for x in robot)]
+                                     "targets planned" for x in ran["robot"])]
+    if ex is not None:
+        lines.append(f"executed {verdict(ex)}; {ex['pumped_m3']:.3f} m³ pumped")
     print(lines[0] if args.quiet else "\n".join(lines))
     return 0

@@ -1,0 +1,176 @@
+"""The touch-up's passes (planner.touchup) joined into one plan for the robot, through the planner's own checks
+(docs/calibrate.md "The touch-up plan"):
+
+1. Order: the passes by their patch's centre along the tunnel (+y first, as `shotsim plan`'s sections), then
+   by arc; each pass is one section of the plan, its raster (repeated back and forth `repeats` times) a
+   planner.mesh_path.MeshPath, the car at the cell's offset behind the patch centre (`car_for`).
+2. planner.plan.plan_paths, as every plan: IK of every target, the §3.4 correction, the linear-move graph,
+   the search with lazy collision checks (planner.collision), at the pass's speed.
+3. Transits (spray and pump off): after a pass the robot holds its last pose while the car moves to the next
+   pass's position (that pose checked for collisions every TRANSIT_CAR_STEP_M of the car's way), then makes a
+   joint move to the next pass's first pose (its joint samples, at most TRANSIT_STEP_RAD apart, checked at the
+   new car position). When that collides, the move goes through a corner of joint space (some joints moved
+   first: TRANSIT_CORNERS), a via written into the plan; none free raises TransitError.
+4. The plan: planner.export.plan_dict with the per-pass speeds as per-section constant speed factors (the
+   trajectory's speed is the fastest pass's, each section's knots (k, k) with k = its speed over it), the pump
+   continuous while spraying (duty 1) and the flow following the TCP speed (RAPID TriggSpeed), so that
+   plan.json, the RAPID module and `shotsim send` carry it as any plan.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import numpy as np
+
+from planner.search import NoSolution
+
+TRANSIT_CAR_STEP_M = 0.25
+TRANSIT_STEP_RAD = 0.02
+# joints moved first on a transit that collides as one joint move (indices, 0-based), in this order
+TRANSIT_CORNERS = ((0,), (1, 2), (1,), (2,), (0, 1, 2), (3, 4, 5))
+
+
+class TransitError(NoSolution):
+    """No collision-free transit between two passes (one line)."""
+
+
+class TouchupPlan(NamedTuple):
+    """sections: [planner.plan.SectionPlan], one per pass in plan order; passes: the planner.touchup.Pass of
+    each; speeds (n,) m/s; leave: {section position: [(6,) rad via joints after its last target]}; transits:
+    [{from, to, car_move_m, checked (configurations), vias}]; traj: the shotsim Trajectory the plan records
+    (the fastest pass's speed, the pump's flow); cell, robot."""
+    sections: list
+    passes: list
+    speeds: np.ndarray
+    leave: dict
+    transits: list
+    traj: object
+    cell: object
+    robot: object
+
+
+def car_for(cell, p) -> float:
+    """The car's position (m) for a pass p: the cell's offset (its car_y for a section at y 0) behind the
+    patch's centre along the tunnel."""
+    return float(cell.car_y + 0.5 * (p.y_m[0] + p.y_m[1]))
+
+
+def pass_mesh_path(scene, p, index: int):
+    """planner.mesh_path.MeshPath of a pass: its raster run p.repeats times back and forth (the turning point
+    not repeated), the frames of planner.touchup.frames, sigma the fraction of its length."""
+    from planner.mesh_path import MeshPath
+    from planner.touchup import frames
+
+    n = len(p.tcp)
+    idx = np.concatenate([np.arange(n)] + [(np.arange(n)[::-1] if r % 2 else np.arange(n))[1:]
+                                           for r in range(1, p.repeats)])
+    tcp, axis = p.tcp[idx], p.axis[idx]
+    seg = np.linalg.norm(np.diff(tcp, axis=0), axis=1)
+    s = np.r_[0.0, np.cumsum(seg)]
+    length = float(s[-1])
+    return MeshPath(frames(tcp, axis), tcp, axis, index, 0.5 * (p.y_m[0] + p.y_m[1]),
+                    np.asarray(scene.axis_xz, np.float64), length, length, s / max(length, 1e-12))
+
+
+def _joint_samples(qa, qb, step_rad: float = TRANSIT_STEP_RAD) -> np.ndarray:
+    n = max(int(np.ceil(np.max(np.abs(qb - qa)) / step_rad)), 1)
+    return qa + (qb - qa) * np.linspace(0.0, 1.0, n + 1)[:, None]
+
+
+def _transit(q_last, q_next, collide_here, collide_there, car_from: float, car_to: float, world_at, what: str):
+    """(vias [(6,) rad], checked) of the transit from q_last (car at car_from) to q_next (car at car_to):
+    step 3 of the module doc. collide_*: (n, 6) -> (n,) bool at the two car positions (None: unchecked);
+    world_at(car_y): the collision function at a car position between them."""
+    checked = 0
+    for corner in (None,) + TRANSIT_CORNERS:
+        vias = []
+        if corner is not None:
+            qc = q_last.copy()
+            qc[list(corner)] = q_next[list(corner)]
+            if np.allclose(qc, q_last) or np.allclose(qc, q_next):
+                continue
+            vias = [qc]
+        hold = vias[-1] if vias else q_last
+        legs = [(q_last, vias[0], collide_here)] if vias else []
+        ok = True
+        if collide_here is not None:
+            for qa, qb, fn in legs:
+                s = _joint_samples(qa, qb)
+                checked += len(s)
+                ok = ok and not fn(s).any()
+            if ok and abs(car_to - car_from) > 1e-9:
+                n = max(int(np.ceil(abs(car_to - car_from) / TRANSIT_CAR_STEP_M)), 1)
+                for y in np.linspace(car_from, car_to, n + 1)[1:-1]:
+                    checked += 1
+                    if world_at(float(y))(hold[None])[0]:
+                        ok = False
+                        break
+            if ok:
+                s = _joint_samples(hold, q_next)
+                checked += len(s)
+                ok = not collide_there(s).any()
+        if ok:
+            return vias, checked
+    raise TransitError(f"no collision-free transit {what} (car from y {car_from:.3f} to {car_to:.3f} m): the direct "
+                       "joint move and every corner tried collide")
+
+
+def plan_touchup(scene, passes, *, robot: str = "irb6700", flow_lps: float = 4.0, collisions: bool = True,
+                 timings: dict | None = None) -> TouchupPlan:
+    """The touch-up plan of passes [planner.touchup.Pass] on scene (module doc, steps 1-3). Raises
+    planner.search.NoSolution (one line) when a pass has no joint path, TransitError when two passes cannot be
+    joined, ValueError without passes."""
+    from planner.cell import load_cell
+    from planner.plan import PlanOptions, collision_checker, plan_paths
+    from planner.robot import load_robot
+    from shotsim import Trajectory
+
+    if not passes:
+        raise ValueError("a touch-up plan needs at least one pass")
+    cell = load_cell(None, robot=robot)
+    rob = load_robot(cell.robot)
+    order = sorted(passes, key=lambda p: (-0.5 * (p.y_m[0] + p.y_m[1]), 0.5 * (p.s_m[0] + p.s_m[1])))
+    paths = [pass_mesh_path(scene, p, k) for k, p in enumerate(order)]
+    car_ys = [car_for(cell, p) for p in order]
+    speeds = np.array([p.speed_mps for p in order], np.float64)
+    cell0 = dataclasses.replace(cell, car_y=car_ys[0])
+    sections = plan_paths(scene, paths, car_ys, rob, cell0, PlanOptions(collisions=collisions), speeds=speeds,
+                          timings=timings)
+    worlds = {}
+
+    def world_at(y):
+        if y not in worlds:
+            worlds[y] = collision_checker(rob, cell0, scene, y) if collisions else None
+        return worlds[y]
+
+    leave, transits = {}, []
+    for k in range(len(sections) - 1):
+        a, b = sections[k], sections[k + 1]
+        vias, checked = _transit(np.asarray(a.q[-1], float), np.asarray(b.q[0], float), world_at(a.car_y),
+                                 world_at(b.car_y), a.car_y, b.car_y, world_at,
+                                 f"from pass {k} to pass {k + 1}")
+        if vias:
+            leave[k] = vias
+        transits.append({"from": k, "to": k + 1, "car_move_m": float(b.car_y - a.car_y), "checked": int(checked),
+                         "vias": len(vias), "collisions_checked": bool(collisions)})
+    traj = Trajectory(speed=float(speeds.max()), y0=float(paths[0].y0), period=1.0, duty=1.0,
+                      flow_high=float(flow_lps), dt=0.2)
+    return TouchupPlan(sections, order, speeds, leave, transits, traj, cell0, rob)
+
+
+def touchup_plan_dict(tp: TouchupPlan, *, mesh_info=None, timings=None) -> dict:
+    """plan.json of a TouchupPlan (module doc, step 4): planner.export.plan_dict with each section's constant
+    speed factor and the transit vias, plus `touchup`: {passes: [{section, patch, speed_mps, repeats,
+    car_y}], transits}."""
+    from planner.export import plan_dict
+
+    k = tp.speeds / tp.traj.speed
+    plan = plan_dict(tp.robot, tp.cell, tp.sections, tp.traj, mesh_info=mesh_info, timings=timings,
+                     section_knots=[(float(v), float(v)) for v in k], leave=tp.leave)
+    plan["touchup"] = {"passes": [{"section": i, "patch": int(p.patch), "speed_mps": float(p.speed_mps),
+                                   "repeats": int(p.repeats), "car_y": float(sp.car_y),
+                                   "targets": int(len(sp.q)), "unreachable": int(len(sp.unreachable))}
+                                  for i, (p, sp) in enumerate(zip(tp.passes, tp.sections))],
+                       "transits": tp.transits}
+    return plan
