@@ -8,7 +8,7 @@ patches only.
    exceeds MIN_DEFICIT_M, joined by 4-neighbour connectivity.
 4. One pass per patch: horizontal rows ROW_M apart over the patch, an inset inside its edges (the spray's
    footprint reaches beyond the TCP), the TCP on the wall (the scene's chart), the attack axis along the inward
-   normal, the pump flowing continuously at `flow_lps`. The inset is the first of INSETS_M whose overspray (the
+   normal smoothed over AXIS_SMOOTH_M (the relief's bumps would turn the wrist and slow the robot), the pump flowing continuously at `flow_lps`. The inset is the first of INSETS_M whose overspray (the
    pass's deposit outside the patch, a share of all it deposits) is at most OVERSPRAY_MAX, else the last: a
    larger inset leaves the patch's edge thinner (the per-m² rules judge it) and wastes less concrete.
 5. Speed: the layer a pass adds is linear in 1 / speed (its rebound on concrete reads the measured layer); each
@@ -34,6 +34,7 @@ MIN_DEFICIT_M = 0.001
 PATCH_CELL_M = 0.25
 ROW_M = 0.15
 POINT_M = 0.05
+AXIS_SMOOTH_M = 0.3
 INSETS_M = (0.08, 0.12, 0.16, 0.2, 0.25)
 OVERSPRAY_MAX = 0.01
 SPEED_RANGE_MPS = (0.05, 1.0)
@@ -126,7 +127,16 @@ def pass_path(scene, faces, inset_m: float = INSETS_M[0]) -> tuple:
     ps, py = np.concatenate(pts_s), np.concatenate(pts_y)
     theta = np.interp(ps, ch.s[order], ch.theta[order])
     tcp, n_in = _wall_points(scene, theta, py)
-    return tcp, -n_in, (float(s.min()), float(s.max())), (float(y.min()), float(y.max()))
+    return tcp, -smooth_axes(tcp, n_in), (float(s.min()), float(s.max())), (float(y.min()), float(y.max()))
+
+
+def smooth_axes(points, normals, radius_m: float = AXIS_SMOOTH_M) -> np.ndarray:
+    """(n, 3) unit: each normal (n, 3) averaged with a Gaussian weight (sigma radius_m / 2, m) over the points
+    (n, 3) m within radius_m of its point: the relief's small bumps do not turn the tool."""
+    d2 = np.sum((points[:, None, :] - points[None, :, :]) ** 2, axis=-1)
+    w = np.where(d2 <= radius_m ** 2, np.exp(-2.0 * d2 / radius_m ** 2), 0.0)
+    m = w @ normals
+    return m / np.linalg.norm(m, axis=1, keepdims=True)
 
 
 def _steps(tcp, axis, speed: float, flow_lps: float, repeats: int = 1):

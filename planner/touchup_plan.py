@@ -39,7 +39,7 @@ class TouchupPlan(NamedTuple):
     """sections: [planner.plan.SectionPlan], one per pass in plan order; passes: the planner.touchup.Pass of
     each; speeds (n,) m/s; leave: {section position: [(6,) rad via joints after its last target]}; transits:
     [{from, to, car_move_m, checked (configurations), vias}]; traj: the shotsim Trajectory the plan records
-    (the fastest pass's speed, the pump's flow); cell, robot."""
+    (the fastest pass's speed, the pump's flow); cell, robot; lookahead_m (m or None) as plan_touchup's."""
     sections: list
     passes: list
     speeds: np.ndarray
@@ -48,6 +48,7 @@ class TouchupPlan(NamedTuple):
     traj: object
     cell: object
     robot: object
+    lookahead_m: float | None = None
 
 
 def car_for(cell, p) -> float:
@@ -117,8 +118,9 @@ def _transit(q_last, q_next, collide_here, collide_there, car_from: float, car_t
 
 
 def plan_touchup(scene, passes, *, robot: str = "irb6700", flow_lps: float = 4.0, collisions: bool = True,
-                 timings: dict | None = None) -> TouchupPlan:
-    """The touch-up plan of passes [planner.touchup.Pass] on scene (module doc, steps 1-3). Raises
+                 lookahead_m: float | None = None, timings: dict | None = None) -> TouchupPlan:
+    """The touch-up plan of passes [planner.touchup.Pass] on scene (module doc, steps 1-3); lookahead_m: the
+    controller's look-ahead (m) the slow-downs are read with (planner.speed_limits; None: unbounded). Raises
     planner.search.NoSolution (one line) when a pass has no joint path, TransitError when two passes cannot be
     joined, ValueError without passes."""
     from planner.cell import load_cell
@@ -135,7 +137,7 @@ def plan_touchup(scene, passes, *, robot: str = "irb6700", flow_lps: float = 4.0
     car_ys = [car_for(cell, p) for p in order]
     speeds = np.array([p.speed_mps for p in order], np.float64)
     cell0 = dataclasses.replace(cell, car_y=car_ys[0])
-    sections = plan_paths(scene, paths, car_ys, rob, cell0, PlanOptions(collisions=collisions), speeds=speeds,
+    sections = plan_paths(scene, paths, car_ys, rob, cell0, PlanOptions(collisions=collisions, lookahead_m=lookahead_m), speeds=speeds,
                           timings=timings)
     worlds = {}
 
@@ -156,7 +158,7 @@ def plan_touchup(scene, passes, *, robot: str = "irb6700", flow_lps: float = 4.0
                          "vias": len(vias), "collisions_checked": bool(collisions)})
     traj = Trajectory(speed=float(speeds.max()), y0=float(paths[0].y0), period=1.0, duty=1.0,
                       flow_high=float(flow_lps), dt=0.2)
-    return TouchupPlan(sections, order, speeds, leave, transits, traj, cell0, rob)
+    return TouchupPlan(sections, order, speeds, leave, transits, traj, cell0, rob, lookahead_m)
 
 
 def touchup_plan_dict(tp: TouchupPlan, *, mesh_info=None, timings=None) -> dict:
@@ -167,7 +169,7 @@ def touchup_plan_dict(tp: TouchupPlan, *, mesh_info=None, timings=None) -> dict:
 
     k = tp.speeds / tp.traj.speed
     plan = plan_dict(tp.robot, tp.cell, tp.sections, tp.traj, mesh_info=mesh_info, timings=timings,
-                     section_knots=[(float(v), float(v)) for v in k], leave=tp.leave)
+                     lookahead_m=tp.lookahead_m, section_knots=[(float(v), float(v)) for v in k], leave=tp.leave)
     plan["touchup"] = {"passes": [{"section": i, "patch": int(p.patch), "speed_mps": float(p.speed_mps),
                                    "repeats": int(p.repeats), "car_y": float(sp.car_y),
                                    "targets": int(len(sp.q)), "unreachable": int(len(sp.unreachable))}

@@ -60,12 +60,12 @@ def _plan_and_execute(args, scene, sim, mesh_info, r, params, th, goal, mask, sa
     from planner.export import write_plan
     from planner.touchup import judge
     from planner.touchup_plan import plan_touchup, touchup_plan_dict
-    from results.executable import execute_over_layer
+    from results.executable import controller_lookahead_m, execute_over_layer
     from results.export import write_npy
 
     timings = {}
     tp = plan_touchup(scene, r["passes"], flow_lps=args.flow_lps, collisions=not args.no_collisions,
-                      timings=timings)
+                      lookahead_m=controller_lookahead_m(), timings=timings)
     plan = touchup_plan_dict(tp, mesh_info=mesh_info, timings=timings)
     write_plan(args.out, plan, tp.sections, tp.robot, title=f"touch-up of {args.measured}")
     layer0 = np.nan_to_num(th)

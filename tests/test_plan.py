@@ -311,8 +311,8 @@ def _at_roll(pp, scene, traj, robot, cell, roll):
     from planner.mesh_path import Wall, section_paths
 
     [mp] = section_paths(Wall.from_scene(scene), traj, sections=1, increment=0.0, ground_z=scene.ground_z)
-    return pp._plan_section(mp, pp._rolled(mp.W_T_tcp, roll), cell.car_y, roll, robot, cell, traj,
-                            pp.PlanOptions(collisions=False), {},
+    return pp._plan_section(mp, pp._rolled(mp.W_T_tcp, roll), cell.car_y, roll, robot, cell, traj.speed,
+                            pp.PlanOptions(collisions=False), None,
                             {k: 0.0 for k in ("ik", "correction", "collisions", "search")})
 
 

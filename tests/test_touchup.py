@@ -1,7 +1,13 @@
-"""The touch-up of a measured layer (planner.touchup, `shotsim touchup`): from a layer failing bane-nor (a 6.5 cm
-layer with a 1.5 cm patch of about 1 x 1.3 m on the wall), the predicted layer after the touch-up passes, the
-concrete pumped is at most 1.2 x the missing volume plus its predicted rebound, every pass is reachable and
-collision-free for the robot, and bad requirements get one line and exit 2."""
+"""The touch-up of a measured layer (planner.touchup, planner.touchup_plan, `shotsim touchup`): from a layer failing
+bane-nor (a 6.5 cm layer with a 1.5 cm patch of about 1 x 1.3 m on the wall), the predicted layer after the
+touch-up passes, the concrete pumped is at most 1.2 x the missing volume plus its predicted rebound (missing / (1 -
+R), R the model's rebound on that surface), every pass is reachable and collision-free for the robot. With two
+patches on opposite walls at different chainages, the command's one plan (plan.json, Shotcrete.mod): round trip
+through robot_link's reader and joints.csv, RAPID as the controller reads it (tests/rapid_check.py), every
+target and every transit move (car travel, joint moves with the spray off) reachable and collision-free by an
+independent check with planner.collision, executed by the robot emulator over a real socket, the executed layer
+passing bane-nor. Bad input (no minimum, a requirement no touch-up meets, no mesh, a measured layer that does not
+match its mesh) gets one line and exit 2."""
 from __future__ import annotations
 
 import json
@@ -51,11 +57,28 @@ def test_touchup_makes_the_layer_pass(planned):
 
 
 def test_touchup_concrete_within_its_bound(planned):
-    _, _, _, r = planned
+    """The strict reading: pumped <= 1.2 x missing / (1 - R), R the rebound on each face (rock and concrete);
+    with the efficiency's loss too, e (1 - R), the bound is looser still."""
+    sim, h, wall, r = planned
+    from planner.touchup import face_rebound
+    from shotsim import SprayParams
+
     assert r["missing_m3"] > 0
-    assert r["missing_with_rebound_m3"] > r["missing_m3"]          # the rebound on rock and on concrete
-    assert r["added_m3"] <= 1.2 * r["missing_with_rebound_m3"], r
+    R = face_rebound(sim.scene, SprayParams.of(rebound_concrete=0.05), np.nan_to_num(h))
+    deficit = np.where(wall, np.maximum(r["target_m"] - np.nan_to_num(h), 0.0), 0.0)
+    a = sim.scene.face_areas
+    assert r["missing_over_rebound_m3"] == pytest.approx(float(np.sum(deficit * a / (1 - R))), rel=1e-9)
+    assert r["missing_m3"] < r["missing_over_rebound_m3"] <= r["missing_with_rebound_m3"]
+    assert r["added_m3"] <= 1.2 * r["missing_over_rebound_m3"], r
     assert r["added_m3"] >= r["in_place_m3"]                        # pumped = in place + rebound
+    # the overspray: what the passes deposit off the patch faces is at most OVERSPRAY_MAX of it
+    from planner.touchup import OVERSPRAY_MAX
+
+    added = (r["predicted_m"] - np.nan_to_num(h)) * a
+    patch = np.zeros(len(a), bool)
+    for p in r["passes"]:
+        patch[p.faces] = True
+    assert added[~patch].sum() <= OVERSPRAY_MAX * added.sum() + 1e-12
 
 
 def test_touchup_passes_are_reachable_and_collision_free(planned, coarse_scene):
@@ -85,3 +108,140 @@ def test_touchup_command_and_bad_input(coarse_scene, work, tmp_path):
     assert_one_error_line(rc, err, "no touch-up meets")
     rc, _, err = call(["touchup", "--measured", tmp_path, "--out", tmp_path / "c"])
     assert_one_error_line(rc, err, "mesh.ply")
+    import pyarrow.parquet as pq                        # a measured layer that is not its mesh's
+    bad = write_measured_dir(tmp_path / "bad", coarse_scene, np.where(wall, h, np.nan),
+                             np.full(coarse_scene.n_faces, 0.002))
+    pq.write_table(pq.read_table(bad / "thickness.parquet").slice(0, coarse_scene.n_faces - 7),
+                   bad / "thickness.parquet")
+    rc, _, err = call(["touchup", "--measured", bad, "--out", tmp_path / "d", "--no-collisions"])
+    assert_one_error_line(rc, err, "faces but the run's mesh has")
+
+
+# ------------------------------------------------------------------------------------------ the joined plan
+def _two_patches(scene):
+    """A 6.5 cm layer with a 1.5 cm patch on the right wall at y -0.9..-0.1 m and a 2 cm one on the left wall
+    at y 0.1..0.9 m: two passes, the car moving between them and the arm crossing the tunnel."""
+    c = scene.face_centroids
+    th = np.arctan2(c[:, 2] - 2.55, c[:, 0])
+    wall = c[:, 2] > 0.4
+    h = np.where(wall, 0.065, np.nan)
+    h[(np.abs(th - 0.6) < 0.35) & (c[:, 1] > -0.9) & (c[:, 1] < -0.1)] = 0.015
+    h[(np.abs(th - (np.pi - 0.6)) < 0.35) & (c[:, 1] > 0.1) & (c[:, 1] < 0.9)] = 0.02
+    return h, wall
+
+
+@pytest.fixture(scope="module")
+def joined(coarse_scene, work):
+    """`shotsim touchup` (collisions checked) of the two-patch layer: (out dir, touchup.json, plan.json)."""
+    h, wall = _two_patches(coarse_scene)
+    d = write_measured_dir(work / "measured-two", coarse_scene, np.where(wall, h, np.nan),
+                           np.full(coarse_scene.n_faces, 0.002))
+    out = work / "touchup-two"
+    rc, _, err = call(["touchup", "--measured", d, "--out", out])
+    assert rc == 0, err
+    return out, json.loads((out / "touchup.json").read_text()), json.loads((out / "plan.json").read_text())
+
+
+def test_joined_plan_round_trips(joined):
+    """plan.json through robot_link's reader (limits and jump bound too) and joints.csv: two sections, one per
+    pass, each pass's linear moves at its own speed with the spray on, every other move with it off."""
+    from planner.export import read_joints_csv
+    from robot_link.joint_plan import check_plan, load_plan, robot_limits
+
+    out, doc, plan = joined
+    assert len(doc["passes"]) == 2 and len(plan["sections"]) == 2 and doc["plan"]["sections"] == 2
+    p = load_plan(str(out))
+    check_plan(p, robot_limits(p.robot))
+    assert p.n == len(plan["targets"]) == doc["plan"]["targets"]
+    assert np.allclose(p.joints, [t["joints"] for t in plan["targets"]])
+    assert np.array_equal(p.spray, p.linear) and p.flow is not None          # the flow follows the TCP speed
+    speeds = {x["section"]: x["speed_mps"] for x in plan["touchup"]["passes"]}
+    assert sorted(speeds.values()) == pytest.approx(sorted(x["speed_mps"] for x in doc["passes"]))
+    for s, v in speeds.items():
+        sel = p.linear & (p.section == s)
+        assert sel.sum() > 10 and np.allclose(p.speed[sel], v, rtol=1e-12)
+    j = read_joints_csv(str(out / "joints.csv"))
+    assert np.allclose(j["joints"], p.joints, atol=1e-8) and np.array_equal(j["spray"], p.spray)
+    assert plan["unreachable"] == [] and doc["plan"]["unreachable"] == 0
+
+
+def test_joined_plan_rapid_reads_as_the_plan(joined):
+    """Shotcrete.mod replayed as the controller reads it matches plan.json move by move (kind, pump, speed,
+    flow events, zones, robtargets by the URDF's FK, jointtargets, an operator stop before the second pass)."""
+    from rapid_check import compare, problems, replay
+
+    out, _, plan = joined
+    files = {f.name: f.read_text() for f in sorted(out.glob("*.mod"))}
+    r = compare(replay(files), plan)
+    assert problems(r) == [], problems(r)
+    assert r["moves"] == len(plan["targets"]) and len(r["stops"]) == 1
+
+
+def test_joined_plan_collision_free_end_to_end(joined, coarse_scene):
+    """Every target's pose is the FK of its joints, and nothing collides along the whole plan, checked apart from
+    the planner's search: every target, the joint samples of every joint move (the transit's, spray off) at its
+    car position, and the pose held while the car travels between the passes (every 10 cm)."""
+    import trimesh
+
+    from planner.cell import default_cell
+    from planner.collision import CollisionWorld
+    from planner.robot import load_robot
+
+    out, doc, plan = joined
+    robot = load_robot(plan["robot"])
+    cell = default_cell(plan["robot"])
+    mesh = trimesh.Trimesh(coarse_scene.vertices, coarse_scene.faces, process=False)
+    car = {s["index"]: s["car_y"] for s in plan["sections"]}
+    assert abs(car[1] - car[0]) > 0.5 and len(doc["plan"]["transits"]) == 1
+    worlds = {}
+
+    def hits(q, y):
+        if y not in worlds:
+            worlds[y] = CollisionWorld(robot, cell, mesh, car_y=y)
+        return worlds[y].in_collision(np.atleast_2d(q))
+
+    tg = plan["targets"]
+    q = np.array([t["joints"] for t in tg])
+    for t in tg:
+        P = cell.W_T_base(car[t["section"]]) @ robot.base_T_tcp(np.array(t["joints"]), np.array(plan["tool"]))
+        assert np.allclose(P, t["pose"], atol=1e-6)
+    for s, y in car.items():
+        sel = np.array([t["section"] == s for t in tg])
+        assert not hits(q[sel], y).any()
+    for i in range(1, len(tg)):
+        if tg[i]["motion"] == "joint":
+            qs = q[i - 1] + (q[i] - q[i - 1]) * np.linspace(0, 1, 60)[:, None]
+            assert not hits(qs, car[tg[i]["section"]]).any(), i
+    k = max(i for i, t in enumerate(tg) if t["section"] == plan["sections"][0]["index"])
+    y0, y1 = car[plan["sections"][0]["index"]], car[plan["sections"][1]["index"]]
+    for y in np.linspace(y0, y1, int(abs(y1 - y0) / 0.1) + 2):
+        assert not hits(q[k], float(y)).any(), y
+
+
+def test_joined_plan_executed_by_the_emulator(joined, coarse_scene):
+    """The plan sent to the robot emulator over a real socket: every point executed, the robot time that of
+    the in-process execution touchup.json reports; the executed layer (executed.npy) passes bane-nor, pumps no
+    more than the plan's passes and stays within 1.2 x missing / (1 - R)."""
+    import math
+
+    from robot_link.emulator import Emulator
+    from robot_link.joint_plan import load_plan
+    from robot_link.options import EmulatorOptions, SenderOptions
+    from robot_link.sender import Sender
+
+    out, doc, plan = joined
+    p = load_plan(str(out))
+    em = Emulator(EmulatorOptions(port=0, time_scale=math.inf), plan=p).start()
+    s = Sender(p, SenderOptions(role="client", port=em.port, batch=50, timeout_s=120))
+    s.run()
+    assert em.wait(30)
+    em.stop()
+    assert em.ex.reached == list(range(p.n))
+    ex = doc["executed"]
+    assert em.ex.t == pytest.approx(ex["robot_time_s"], rel=1e-6)
+    assert ex["passes"] and ex["min_m2_cm"] >= 4.0 and ex["mean_cm"] >= 6.0 and doc["after"]["passes"]
+    c = doc["concrete"]
+    assert 0.8 * c["added_m3"] <= ex["pumped_m3"] <= c["added_m3"] * 1.001
+    assert ex["pumped_m3"] <= 1.2 * c["missing_over_rebound_m3"] and c["ratio_strict"] <= 1.2
+    layer = np.load(out / "executed.npy")
+    assert layer.shape == (coarse_scene.n_faces,) and np.nanmin(layer) >= 0.0
