@@ -117,7 +117,8 @@ def main(argv=None) -> int:
                          for k in fit.free},
            "other_trajectory_per_m2": pred, "holdout": hold,
            "touchup": {"before": r["before"], "after": r["after"], "passes": len(r["passes"]),
-                       **{k: r[k] for k in ("added_m3", "missing_m3", "missing_with_rebound_m3", "in_place_m3")},
+                       **{k: r[k] for k in ("added_m3", "missing_m3", "missing_over_rebound_m3", "missing_with_rebound_m3",
+                                           "in_place_m3")},
                        "robot": robot}}
     text = json.dumps(out, indent=2, default=float)
     print(text)

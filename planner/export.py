@@ -7,6 +7,8 @@ a linear move with the spray on; a reconfiguration break (optimal search with br
 spray off too. Between sections the car moves along the rails (the robot is at rest, spray off). A joint move
 whose largest joint change exceeds `max_via_step_rad` gets joint-space via points (targets with `via: true`,
 motion "joint", spray off) so that no two consecutive targets differ by more than that.
+A section may end with transit vias (execution_targets' `leave`: joint-move targets with `via: true` after its
+last target, the car still at its position, planner.touchup_plan's checked transits).
 
 plan.json (read by robot_link.joint_plan): `format`, `version`, `robot`; `base_pose` (4x4 row-major, WRF -> robot
 base of the first section); `tool` (4x4, flange -> TCP); `joint_names`; `targets`: [{`pose` (4x4 TCP pose in

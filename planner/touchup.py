@@ -15,10 +15,12 @@ patches only.
    pass's speed puts the patch's missing volume in place on the patch's faces, within SPEED_RANGE_MPS (a patch
    that needs more is passed several times).
 6. Predicted after: measured + the passes' deposit (shotsim.calibrate's layered model), judged by the Goal's
-   mean and per-m² minimum and maximum; the concrete pumped against the missing volume and its predicted loss
-   (over the model's deposited share e (1 - R): the rebound at a perpendicular attack and the efficiency's).
-7. Robot: every pass's TCP poses reachable by the robot and collision-free (planner.reach.reachable_mask with
-   planner.collision), the car centred behind the patch as the default cell places it.
+   mean and per-m² minimum and maximum; the concrete pumped against the missing volume plus its predicted
+   rebound (over 1 - R, R the rebound at a perpendicular attack over the measured layer) and plus the
+   efficiency's loss too (over the model's deposited share e (1 - R)).
+7. Robot, pose by pose (`robot_check`): every pass's TCP poses reachable and collision-free
+   (planner.reach.reachable_mask with planner.collision), the car centred behind the patch as the default cell
+   places it. The passes joined into one plan through the planner's joint-path search: planner.touchup_plan.
 """
 from __future__ import annotations
 
