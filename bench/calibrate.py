@@ -51,6 +51,22 @@ def run_steps(sim, traj, sections: int, increment: float):
                           phase=traj.phase)
 
 
+def timed_baseline(scene):
+    """(examples/params.json's Trajectory, a fresh Simulator of scene, the seconds of its first run: compile +
+    run), the benchmarks' unit."""
+    import jax
+
+    from shotsim import Simulator, Trajectory
+
+    with open(os.path.join(ROOT, "examples", "params.json")) as fh:
+        doc = json.load(fh)
+    traj = Trajectory.from_dict(doc.get("params", doc))
+    t0 = time.perf_counter()
+    sim0 = Simulator(scene)
+    jax.block_until_ready(sim0.run(traj).heightmap)
+    return traj, sim0, time.perf_counter() - t0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sections", type=int, default=3)
@@ -58,23 +74,15 @@ def main(argv=None) -> int:
     ap.add_argument("--method", default="gauss-newton", choices=("gauss-newton", "lbfgs"))
     args = ap.parse_args(argv)
 
-    import jax
-
     from planner import touchup as tu
     from planner.scene_build import default_scene
-    from shotsim import Simulator, SprayParams, Trajectory
+    from shotsim import Simulator, SprayParams
     from shotsim.goal import Goal
     from sweeps import calibrate as cal
 
     load0 = os.getloadavg()
     scene = default_scene()
-    with open(os.path.join(ROOT, "examples", "params.json")) as fh:
-        doc = json.load(fh)
-    traj = Trajectory.from_dict(doc.get("params", doc))
-    t0 = time.perf_counter()
-    sim0 = Simulator(scene)
-    jax.block_until_ready(sim0.run(traj).heightmap)
-    t_base = time.perf_counter() - t0
+    traj, sim0, t_base = timed_baseline(scene)
 
     sim_true = Simulator(scene, cal.calibration_model())
     steps = run_steps(sim_true, traj, args.sections, 0.6)

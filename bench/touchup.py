@@ -29,8 +29,6 @@ import time
 import _common  # noqa: F401  (runtime settings before jax)
 import numpy as np
 
-ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
-HIDDEN = dict(efficiency=0.85, spread=1.15, rebound_zone=0.225, rebound_concrete=0.05)
 
 
 def measured_layer(scene):
@@ -70,25 +68,18 @@ def main(argv=None) -> int:
     ap.add_argument("--insets", action="store_true", help="also the touch-up at every fixed inset")
     args = ap.parse_args(argv)
 
-    import jax
-
+    from calibrate import HIDDEN, timed_baseline
     from planner import touchup as tu
     from planner.scene_build import default_scene
     from planner.touchup_plan import plan_touchup, touchup_plan_dict
     from results.executable import controller_lookahead_m, execute_over_layer
-    from shotsim import Simulator, SprayParams, Trajectory
+    from shotsim import Simulator, SprayParams
     from shotsim.goal import Goal
     from sweeps import calibrate as cal
 
     load0 = os.getloadavg()
     scene = default_scene()
-    with open(os.path.join(ROOT, "examples", "params.json")) as fh:
-        doc = json.load(fh)
-    traj = Trajectory.from_dict(doc.get("params", doc))
-    t0 = time.perf_counter()
-    sim0 = Simulator(scene)
-    jax.block_until_ready(sim0.run(traj).heightmap)
-    t_base = time.perf_counter() - t0
+    _, sim0, t_base = timed_baseline(scene)
 
     params = SprayParams.of(**HIDDEN)
     goal = Goal.preset("bane-nor")
