@@ -8,9 +8,10 @@ patches only.
    exceeds MIN_DEFICIT_M, joined by 4-neighbour connectivity.
 4. One pass per patch: horizontal rows ROW_M apart over the patch, an inset inside its edges (the spray's
    footprint reaches beyond the TCP), the TCP on the wall (the scene's chart), the attack axis along the inward
-   normal smoothed over AXIS_SMOOTH_M (the relief's bumps would turn the wrist and slow the robot), the pump flowing continuously at `flow_lps`. The inset is the first of INSETS_M whose overspray (the
-   pass's deposit outside the patch, a share of all it deposits) is at most OVERSPRAY_MAX, else the last: a
-   larger inset leaves the patch's edge thinner (the per-m² rules judge it) and wastes less concrete.
+   normal smoothed over AXIS_SMOOTH_M (the relief's bumps would turn the wrist and slow the robot), the pump
+   flowing continuously at `flow_lps`. The inset is the first of INSETS_M whose overspray (the pass's deposit
+   outside the patch, a share of all it deposits) is at most OVERSPRAY_MAX, else the last: a larger inset
+   leaves the patch's edge thinner (the per-m² rules judge it) and wastes less concrete.
 5. Speed: the layer a pass adds is linear in 1 / speed (its rebound on concrete reads the measured layer); each
    pass's speed puts the patch's missing volume in place on the patch's faces, within SPEED_RANGE_MPS (a patch
    that needs more is passed several times).

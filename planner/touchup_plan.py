@@ -137,8 +137,8 @@ def plan_touchup(scene, passes, *, robot: str = "irb6700", flow_lps: float = 4.0
     car_ys = [car_for(cell, p) for p in order]
     speeds = np.array([p.speed_mps for p in order], np.float64)
     cell0 = dataclasses.replace(cell, car_y=car_ys[0])
-    sections = plan_paths(scene, paths, car_ys, rob, cell0, PlanOptions(collisions=collisions, lookahead_m=lookahead_m), speeds=speeds,
-                          timings=timings)
+    options = PlanOptions(collisions=collisions, lookahead_m=lookahead_m)
+    sections = plan_paths(scene, paths, car_ys, rob, cell0, options, speeds=speeds, timings=timings)
     worlds = {}
 
     def world_at(y):

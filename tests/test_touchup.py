@@ -245,3 +245,38 @@ def test_joined_plan_executed_by_the_emulator(joined, coarse_scene):
     assert ex["pumped_m3"] <= 1.2 * c["missing_over_rebound_m3"] and c["ratio_strict"] <= 1.2
     layer = np.load(out / "executed.npy")
     assert layer.shape == (coarse_scene.n_faces,) and np.nanmin(layer) >= 0.0
+
+
+def test_transit_goes_round_what_the_direct_move_hits():
+    """planner.touchup_plan's transit: where the direct joint move collides, the first corner of joint space
+    whose legs are free is taken (a via), the held pose is checked along the car's way, and nothing free raises
+    TransitError; the via becomes a spray-off joint target of the section before the car moves
+    (planner.export.execution_targets' leave), with no joint step over the via bound."""
+    from planner.export import MAX_VIA_STEP_RAD, execution_targets
+    from planner.plan import SectionPlan
+    from planner.robot import load_robot
+    from planner.touchup_plan import TransitError, _transit
+
+    q0, q1 = np.zeros(6), np.array([1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+    box = lambda q: (np.abs(q[:, 0] - 0.5) < 0.2) & (np.abs(q[:, 1] - 0.5) < 0.2)     # hit by the diagonal
+    seen = []
+    world_at = lambda y: (seen.append(y), lambda q: np.zeros(len(q), bool))[1]
+    vias, checked = _transit(q0, q1, box, box, 0.0, 1.0, world_at, "a to b")
+    assert len(vias) == 1 and np.allclose(vias[0], [1.0, 0, 0, 0, 0, 0]) and checked > 50
+    assert seen == pytest.approx([0.25, 0.5, 0.75] * 2)    # every 25 cm of the car's 1 m: the direct try, the via
+    vias, _ = _transit(q0, q1, None, None, 0.0, 1.0, world_at, "a to b")
+    assert vias == []                                                          # nothing checked: direct
+    with pytest.raises(TransitError, match="no collision-free transit a to b"):
+        _transit(q0, q1, box, lambda q: np.ones(len(q), bool), 0.0, 0.0, world_at, "a to b")
+
+    robot = load_robot("irb6700")
+    T = np.tile(np.eye(4), (2, 1, 1))
+    secs = [SectionPlan(k, 0.0, -0.8 - k, np.eye(4), T, np.array([q0, q0]) + k * q1, (), np.array(["none"] * 2),
+                        np.zeros((0, 3)), None) for k in range(2)]
+    tg = execution_targets(secs, speed=0.3, robot=robot, flange_T_tcp=np.eye(4),
+                           leave={0: [np.r_[1.0, 0, 0, 0, 0, 0]]})
+    j = np.array([t["joints"] for t in tg])
+    i = next(i for i, t in enumerate(tg) if np.allclose(t["joints"], [1.0, 0, 0, 0, 0, 0]))
+    assert tg[i]["via"] and not tg[i]["spray"] and tg[i]["motion"] == "joint" and tg[i]["section"] == 0
+    assert all(t["section"] == 0 for t in tg[:i + 1]) and tg[-1]["section"] == 1
+    assert np.max(np.abs(np.diff(j, axis=0))) <= MAX_VIA_STEP_RAD + 1e-12
