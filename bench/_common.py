@@ -46,3 +46,14 @@ def add_step_sample_arguments(ap) -> None:
     ap.add_argument("--sets", type=int, default=16)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-steps", type=int, default=40960)
+
+
+def emit_json(out: dict, path: str | None) -> None:
+    """Print a benchmark's result object as indented JSON, and write it to path (when given) as well."""
+    import json
+
+    text = json.dumps(out, indent=2, default=float)
+    print(text)
+    if path:
+        with open(path, "w") as fh:
+            fh.write(text + "\n")

@@ -128,11 +128,7 @@ def main(argv=None) -> int:
                        **{k: r[k] for k in ("added_m3", "missing_m3", "missing_over_rebound_m3", "missing_with_rebound_m3",
                                            "in_place_m3")},
                        "robot": robot}}
-    text = json.dumps(out, indent=2, default=float)
-    print(text)
-    if args.json:
-        with open(args.json, "w") as fh:
-            fh.write(text + "\n")
+    _common.emit_json(out, args.json)
     return 0
 
 

@@ -21,7 +21,6 @@ left thin, as the share of the patch's area still below the requirement's minimu
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -120,11 +119,7 @@ def main(argv=None) -> int:
                 out["insets"][inset] = {"error": str(e)}
             print(f"inset {inset}: {out['insets'][inset]}", flush=True)
         tu.INSETS_M = ladder
-    text = json.dumps(out, indent=2, default=float)
-    print(text)
-    if args.json:
-        with open(args.json, "w") as fh:
-            fh.write(text + "\n")
+    _common.emit_json(out, args.json)
     return 0
 
 
