@@ -18,6 +18,11 @@ import pytest
 from cli_util import assert_one_error_line, cache, call, work, write_measured_dir  # noqa: F401  (fixtures)
 
 
+# a calibrated model's efficiency and rebound on concrete: 15 % of what is pumped does not stay, so the strict
+# bound (1.2 x missing / (1 - R)) leaves the passes 2 % for overspray
+PARAMS = dict(efficiency=0.85, rebound_concrete=0.05)
+
+
 def _failing_layer(scene):
     c = scene.face_centroids
     th = np.arctan2(c[:, 2] - 2.55, c[:, 0])
@@ -35,7 +40,7 @@ def planned(coarse_scene):
 
     h, wall = _failing_layer(coarse_scene)
     sim = Simulator(coarse_scene)
-    params = SprayParams.of(rebound_concrete=0.05)
+    params = SprayParams.of(**PARAMS)
     return sim, h, wall, tu.touchup(sim, h, Goal.preset("bane-nor"), params, mask=wall)
 
 
@@ -64,12 +69,13 @@ def test_touchup_concrete_within_its_bound(planned):
     from shotsim import SprayParams
 
     assert r["missing_m3"] > 0
-    R = face_rebound(sim.scene, SprayParams.of(rebound_concrete=0.05), np.nan_to_num(h))
+    R = face_rebound(sim.scene, SprayParams.of(**PARAMS), np.nan_to_num(h))
     deficit = np.where(wall, np.maximum(r["target_m"] - np.nan_to_num(h), 0.0), 0.0)
     a = sim.scene.face_areas
     assert r["missing_over_rebound_m3"] == pytest.approx(float(np.sum(deficit * a / (1 - R))), rel=1e-9)
     assert r["missing_m3"] < r["missing_over_rebound_m3"] <= r["missing_with_rebound_m3"]
     assert r["added_m3"] <= 1.2 * r["missing_over_rebound_m3"], r
+    assert r["added_m3"] >= 0.99 * r["missing_with_rebound_m3"]     # no better than the efficiency allows
     assert r["added_m3"] >= r["in_place_m3"]                        # pumped = in place + rebound
     # the overspray: what the passes deposit off the patch faces is at most OVERSPRAY_MAX of it
     from planner.touchup import OVERSPRAY_MAX
