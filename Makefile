@@ -9,14 +9,19 @@ TEST_STAMP := $(VENV)/.installed-test
 
 .PHONY: demo test test-isa bench rapid-check clean
 
+# The installer is uv (from PyPI, into the venv by pip): it resolves the same versions as pip from
+# pyproject.toml and installs them in ~7 s against pip's ~40 s (BENCHMARKS.md "Test suite"); modules are
+# byte-compiled on first import instead of at install time.
+UV := $(BIN)/uv pip install --quiet --python $(BIN)/python
+
 $(DEMO_STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e .
+	test -x $(BIN)/uv || $(BIN)/python -m pip install --quiet --disable-pip-version-check uv
+	$(UV) -e .
 	touch $(DEMO_STAMP)
 
 $(TEST_STAMP): $(DEMO_STAMP)
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(UV) -e '.[test]'
 	touch $(TEST_STAMP)
 
 demo: $(DEMO_STAMP)
