@@ -223,14 +223,15 @@ def _relief(scene: Scene, radius: float, stride_m: float) -> float:
     r = scene.chart_r.astype(np.float64)
     theta = scene.chart_theta0 + scene.chart_dtheta * np.arange(r.shape[0])
     y = scene.chart_y0 + scene.chart_dy * np.arange(r.shape[1])
-    P = scene.chart_point(theta[:, None], y[None, :], r)                         # (n_t, n_y, 3), NaN off the wall
-    ok = np.isfinite(r) & (np.nan_to_num(P[..., 2], nan=-np.inf) > scene.ground_z + GROUND_TOL_M)
+    z = scene.axis_xz[1] + r * np.sin(theta)[:, None]                            # chart_point's z, NaN off the wall
+    ok = np.isfinite(r) & (np.nan_to_num(z, nan=-np.inf) > scene.ground_z + GROUND_TOL_M)
     if not ok.any():
         return 0.0
     r_mean = float(np.median(r[ok]))
     step_t = max(int(round(stride_m / (r_mean * scene.chart_dtheta))), 1)
     step_y = max(int(round(stride_m / scene.chart_dy)), 1)
-    P, N, ok = P[::step_t, ::step_y], scene.chart_normal_in[::step_t, ::step_y], ok[::step_t, ::step_y]
+    P = scene.chart_point(theta[::step_t, None], y[None, ::step_y], r[::step_t, ::step_y])   # the samples only
+    N, ok = scene.chart_normal_in[::step_t, ::step_y], ok[::step_t, ::step_y]
     dt, dy = step_t * r_mean * scene.chart_dtheta, step_y * scene.chart_dy             # m per sample, each axis
     deepest = -np.inf
     for a, b in ((1, 0), (0, 1), (1, 1), (1, -1), (-1, 0), (0, -1), (-1, -1), (-1, 1)):

@@ -429,7 +429,7 @@ def lining_metrics(plan: LiningPlan, h, increments=None, target_m=None):
     return m
 
 
-def choose_increment(lin: dict, goal: Goal = Goal()) -> dict:
+def choose_increment(lin: dict, goal: Goal = Goal(), *, xp=jnp) -> dict:
     """Per set, the increment that best meets the goal (a shotsim.goal.Goal, its rules read on the lining
     metrics; default the report's): the least `goal.minimise` (a lining metric; nstd for any other) among
     increments <= the section width that meet every rule. lin: `lining_metrics` output ((..., n_inc) arrays).
@@ -438,7 +438,9 @@ def choose_increment(lin: dict, goal: Goal = Goal()) -> dict:
     at it, meets_goal (bool), and
     mean_gap_cm, coverage_gap: how far it misses the goal's mean and coverage rules (0 when met or absent).
     Where no increment meets the goal, the one with the least total miss (Goal.miss: the mean's gap over
-    its target plus the coverage gap, for the report's goal; ties by the minimised metric)."""
+    its target plus the coverage gap, for the report's goal; ties by the minimised metric).
+    xp: jnp (traceable), or numpy for host arrays (one section: no per-operation dispatch; the same float32
+    element-wise operations, so the same bits)."""
     goal.check_evaluable()
     missing = [r.describe() for r in goal.rules if r.column not in lin]
     if missing:
@@ -446,21 +448,21 @@ def choose_increment(lin: dict, goal: Goal = Goal()) -> dict:
                         f"{', '.join(METRIC_NAMES)})")
     inc = lin["increment_m"]
     nstd = lin[goal.minimise] if goal.minimise in METRIC_NAMES else lin["nstd"]
-    zero = jnp.zeros_like(lin["mean_cm"])
+    zero = xp.zeros_like(lin["mean_cm"])
     mean_rule, cov_rule = goal.rule(MEAN, "within"), goal.rule(COVERAGE, ">=")
-    mean_gap = zero if mean_rule is None else mean_rule.gap(lin["mean_cm"], jnp)
-    cov_gap = zero if cov_rule is None else cov_rule.gap(lin["coverage"], jnp)
-    miss = zero + goal.miss(lambda m: lin[m], jnp)
-    allowed = (inc <= lin["section_width_m"][..., None] + 1e-6) & jnp.isfinite(nstd)
-    allowed = allowed | ~jnp.any(allowed, axis=-1, keepdims=True)      # a layer narrower than every increment
+    mean_gap = zero if mean_rule is None else mean_rule.gap(lin["mean_cm"], xp)
+    cov_gap = zero if cov_rule is None else cov_rule.gap(lin["coverage"], xp)
+    miss = zero + goal.miss(lambda m: lin[m], xp)
+    allowed = (inc <= lin["section_width_m"][..., None] + 1e-6) & xp.isfinite(nstd)
+    allowed = allowed | ~xp.any(allowed, axis=-1, keepdims=True)      # a layer narrower than every increment
     meets = allowed & (miss <= 0)
-    big = jnp.float32(jnp.inf)
-    best_ok = jnp.argmin(jnp.where(meets, nstd, big), axis=-1)
-    score = jnp.where(allowed, miss + 1e-6 * jnp.nan_to_num(nstd, nan=1e3), big)
-    idx = jnp.where(jnp.any(meets, axis=-1), best_ok, jnp.argmin(score, axis=-1)).astype(jnp.int32)
-    take = lambda x: jnp.take_along_axis(x, idx[..., None], axis=-1)[..., 0]
+    big = xp.float32(xp.inf)
+    best_ok = xp.argmin(xp.where(meets, nstd, big), axis=-1)
+    score = xp.where(allowed, miss + 1e-6 * xp.nan_to_num(nstd, nan=1e3), big)
+    idx = xp.where(xp.any(meets, axis=-1), best_ok, xp.argmin(score, axis=-1)).astype(xp.int32)
+    take = lambda x: xp.take_along_axis(x, idx[..., None], axis=-1)[..., 0]
     out = {k: take(lin[k]) for k in METRIC_NAMES + RULE_METRICS + TARGET_METRICS + ("increment_m",) if k in lin}
-    out.update(index=idx, meets_goal=jnp.any(meets, axis=-1), mean_gap_cm=take(mean_gap), coverage_gap=take(cov_gap))
+    out.update(index=idx, meets_goal=xp.any(meets, axis=-1), mean_gap_cm=take(mean_gap), coverage_gap=take(cov_gap))
     return out
 
 
@@ -509,6 +511,9 @@ def check_increment(increment: float, y_range, centre_m: float, *, flag: str = "
     return d
 
 
+_section_bounds = jax.jit(section_bounds)       # one section's bounds as one executable (section_lining)
+
+
 def section_lining(sim, traj, h, projection_time_s: float, *, goal: Goal = Goal(),
                    increment: float | None = None) -> dict:
     """The lining of ONE simulated section (simulate's metrics.json `lining`): h (nf,) m sorted face order
@@ -524,7 +529,7 @@ def section_lining(sim, traj, h, projection_time_s: float, *, goal: Goal = Goal(
     if increment is not None:
         incs = np.array([check_increment(increment, y_range, traj.y0)])
     hj = jnp.asarray(h, jnp.float32)
-    y_lo, y_hi = (float(v) for v in section_bounds(hj, sim.dev.face_y))
+    y_lo, y_hi = (float(v) for v in compile_cache.call(_section_bounds, hj, sim.dev.face_y))
     keys = ("increment_m",) + METRIC_NAMES + RULE_METRICS + ("advance_m_per_min", "meets_goal", "mean_gap_cm",
                                                             "coverage_gap")
     if not (math.isfinite(y_lo) and math.isfinite(y_hi)):
@@ -533,7 +538,8 @@ def section_lining(sim, traj, h, projection_time_s: float, *, goal: Goal = Goal(
         top = min(y_hi - y_lo, max_increment(y_range, traj.y0))
         incs = default_increments(top) if top >= 0.1 else np.array([max(top, 0.01)])
     plan = lining_plan(sim, incs, centre_m=traj.y0, reach_m=lining_reach(y_lo, y_hi, traj.y0))
-    best = choose_increment(compile_cache.call(lining_metrics, plan, hj), goal)    # a stored executable (CLI)
+    lin = compile_cache.call(lining_metrics, plan, hj)                          # a stored executable (CLI)
+    best = choose_increment({k: np.asarray(v) for k, v in lin.items()}, goal, xp=np)
     out = {k: float(best[k]) for k in ("increment_m",) + METRIC_NAMES + RULE_METRICS + ("mean_gap_cm", "coverage_gap")}
     out["increment_m"] = round(out["increment_m"], 6)
     out["advance_m_per_min"] = float(advance_m_per_min(out["increment_m"], projection_time_s))

@@ -15,10 +15,13 @@ subcommand are only built when that subcommand is on the command line, so `shots
 from __future__ import annotations
 
 import argparse
+import atexit
 import importlib
 import logging
+import os
 import re
 import sys
+import threading
 import traceback
 
 from shotsim.errors import InputError
@@ -221,5 +224,28 @@ def _apply_and_run(argv, console: bool) -> int:
     return _run(argv, console)
 
 
+def console() -> None:
+    """The `shotsim` console script (and `python -m shotsim_cli.main`): main() on sys.argv, then end_process."""
+    end_process(main())
+
+
+def end_process(code: int) -> None:
+    """End the process with exit status `code` as a normal exit would, less the interpreter's teardown (freeing
+    every module and object one by one: about half a second once jax has run, paid after the command's work
+    is done and written): the atexit handlers run (logging's flush, multiprocessing's children), stdout and
+    stderr are flushed, then os._exit. Where another non-daemon thread is still alive (a normal exit would
+    wait for it) it is a normal exit, sys.exit(code)."""
+    others = [t for t in threading.enumerate() if t is not threading.main_thread() and not t.daemon]
+    if any(t.is_alive() for t in others):
+        sys.exit(code)
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):             # a closed pipe (`shotsim ... | head`): as Python's own exit
+            code = code or 120
+    os._exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    console()

@@ -651,3 +651,44 @@ def test_demo_schedule_decision(sched_nstd, exec_nstd, meets, factor, used):
     assert sc["run"]["planned"]["nstd"] == 0.2 and sc["run"]["executed"]["nstd"] == 0.21 and "max_cm" not in sc["run"]["planned"]
     page = schedule_html(sc)
     assert b["command"] in page and html.escape(b["why"]) in page and "knots [1.100, 0.900, 0.800, 0.900" in page
+
+
+END_PROCESS = """
+import atexit, sys, threading, time
+from shotsim_cli.main import end_process
+
+class Teardown:
+    def __del__(self):
+        print("teardown ran", flush=True)
+
+KEEP = Teardown()                          # freed at the interpreter's teardown, if there is one
+atexit.register(lambda: print("atexit ran"))
+if sys.argv[1] == "thread":                # a non-daemon thread still working: a normal exit waits for it
+    threading.Thread(target=lambda: (time.sleep(0.5), open(sys.argv[2], "w").write("done"))).start()
+print("buffered", end=" ")
+sys.stderr.write("to stderr")
+end_process(3)
+"""
+
+
+def test_the_console_script_skips_only_the_interpreters_teardown(tmp_path):
+    """shotsim_cli.main.end_process (the console script's end): the exit status, the atexit handlers and the
+    buffered stdout / stderr as a normal exit, but no teardown (a module global's __del__ never runs); with a
+    non-daemon thread alive it is a normal exit, which waits for the thread. The real console path writes a
+    whole file (`python -m shotsim_cli.main tunnel`, read back by trimesh)."""
+    import trimesh
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, PYTHONPATH=root)
+    run = lambda *a: subprocess.run([sys.executable, *a], capture_output=True, text=True, timeout=120, cwd=root,
+                                    env=env)
+    fast = run("-c", END_PROCESS, "fast", str(tmp_path / "unused"))
+    assert (fast.returncode, fast.stdout, fast.stderr) == (3, "buffered atexit ran\n", "to stderr")
+    waited = run("-c", END_PROCESS, "thread", str(tmp_path / "thread.txt"))
+    assert waited.returncode == 3 and waited.stdout.startswith("buffered atexit ran\n"), waited
+    assert (tmp_path / "thread.txt").read_text() == "done"
+    tunnel = run("-m", "shotsim_cli.main", "tunnel", "--out", str(tmp_path / "t.ply"), "--length", "1",
+                 "--face-area-cm2", "60")
+    assert tunnel.returncode == 0, tunnel.stderr
+    mesh = trimesh.load(str(tmp_path / "t.ply"), process=False)
+    assert len(mesh.faces) > 1000 and np.isfinite(mesh.vertices).all()

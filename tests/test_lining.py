@@ -279,6 +279,35 @@ def test_choose_increment():
     assert np.isclose(advance_m_per_min(0.4, 701.45), 0.4 / 701.45 * 60)
 
 
+def test_one_sections_host_pieces_are_the_traced_ones_bit_for_bit(default_sim, runs):
+    """section_lining (simulate's metrics.json `lining`) runs the chooser in numpy on the host (xp=np) and the
+    section bounds as one jitted call: each gives the bits of the op-by-op jnp path it replaced, on a real
+    layer's metrics for several goals and on a table with NaN metrics and a set that meets nothing."""
+    import jax.numpy as jnp
+
+    from shotsim.goal import Goal
+    from shotsim.lining import _section_bounds, choose_increment, default_increments, lining_metrics, lining_plan
+    from shotsim.metrics import section_bounds
+
+    h = jnp.asarray(runs["straight-circles-best"][0], jnp.float32)
+    face_y = default_sim.dev.face_y
+    assert [np.asarray(v).tobytes() for v in _section_bounds(h, face_y)] == \
+        [np.asarray(v).tobytes() for v in section_bounds(h, face_y)]
+    lin = lining_metrics(lining_plan(default_sim, default_increments(1.45), centre_m=0.0, reach_m=REACH_M), h)
+    table = {k: np.asarray(v) for k, v in lin.items()}
+    table["nstd"] = np.where(np.arange(table["nstd"].shape[-1]) % 5 == 3, np.nan, table["nstd"]).astype(np.float32)
+    goals = (Goal(), Goal(rules=()), Goal.parse("mean>=6cm"), Goal.parse("mean>=900cm"))
+    for metrics in ({k: np.asarray(v) for k, v in lin.items()}, table):
+        for goal in goals:
+            on_host = choose_increment(metrics, goal, xp=np)
+            traced = choose_increment({k: jnp.asarray(v) for k, v in metrics.items()}, goal)
+            assert set(on_host) == set(traced)
+            for k in traced:
+                a, b = np.asarray(on_host[k]), np.asarray(traced[k])
+                assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), (goal, k, a, b)
+    assert not bool(choose_increment(table, goals[-1], xp=np)["meets_goal"])       # 9 m: nothing meets
+
+
 def test_plan_errors_and_reach(default_sim, runs):
     from shotsim.lining import lining_metrics, lining_plan, lining_reach
 

@@ -13,7 +13,8 @@ import pytest
 from shotsim import reference
 from shotsim.device import device_params, prepare, to_mesh_order
 from shotsim.kernel import deposit
-from shotsim.model import DEFAULT_MODEL, DEFAULT_PARAMS, PARAM_DEFAULTS, ModelError, SprayModel, SprayParams
+from shotsim.model import (DEFAULT_MODEL, DEFAULT_PARAMS, GROUND_TOL_M, PARAM_DEFAULTS, ModelError, SprayModel,
+                           SprayParams)
 from shotsim.scene import SceneError
 
 OTHER = SprayParams.of(thickness_coeffs=(-0.06, 0.25, -0.30, 17.0), efficiency=0.8, spread=0.95, rebound_base=0.12,
@@ -181,3 +182,38 @@ def test_models_and_scenes_that_would_clip_the_footprint_are_refused(flat_scene)
     pitted = build_scene(trimesh.Trimesh(v, mesh.faces, process=False), axis_xz=(0.0, 2.0), ground_z=0.0, name="pit")
     with pytest.raises(SceneError, match="pit: the wall lies up to 0.4.. m deeper than an aim point"):
         Simulator(pitted)
+
+
+def _relief_over_the_whole_chart(scene, radius: float, stride_m: float) -> float:
+    """shotsim.device's relief with every chart point built first and the samples taken from them (the plain
+    reading of its docstring), for the check that sampling the chart first changes no bit."""
+    r = scene.chart_r.astype(np.float64)
+    theta = scene.chart_theta0 + scene.chart_dtheta * np.arange(r.shape[0])
+    y = scene.chart_y0 + scene.chart_dy * np.arange(r.shape[1])
+    P = scene.chart_point(theta[:, None], y[None, :], r)
+    ok = np.isfinite(r) & (np.nan_to_num(P[..., 2], nan=-np.inf) > scene.ground_z + GROUND_TOL_M)
+    r_mean = float(np.median(r[ok]))
+    st, sy = max(int(round(stride_m / (r_mean * scene.chart_dtheta))), 1), max(int(round(stride_m / scene.chart_dy)), 1)
+    P, N, ok = P[::st, ::sy], scene.chart_normal_in[::st, ::sy], ok[::st, ::sy]
+    dt, dy, deepest = st * r_mean * scene.chart_dtheta, sy * scene.chart_dy, -np.inf
+    for a, b in ((1, 0), (0, 1), (1, 1), (1, -1), (-1, 0), (0, -1), (-1, -1), (-1, 1)):
+        k = 1
+        while (k * a * dt) ** 2 + (k * b * dy) ** 2 <= radius ** 2:
+            i, j = k * a, k * b
+            src = (slice(max(i, 0), P.shape[0] + min(i, 0)), slice(max(j, 0), P.shape[1] + min(j, 0)))
+            dst = (slice(max(-i, 0), P.shape[0] + min(-i, 0)), slice(max(-j, 0), P.shape[1] + min(-j, 0)))
+            both = ok[dst] & ok[src]
+            if both.any():
+                deepest = max(deepest, float(np.max(np.einsum("ijk,ijk->ij", P[dst] - P[src], N[dst])[both])))
+            k += 1
+    return deepest
+
+
+def test_relief_samples_the_chart_first_with_the_same_bits(coarse_scene):
+    """The footprint check's relief (shotsim.device._relief) builds only the sampled chart points: the same
+    float64 value, bit for bit, as building every point first, on the relief-seeded tunnel at three radii."""
+    from shotsim.device import _relief
+
+    for radius in (0.1, 0.25, 0.4):
+        got, want = _relief(coarse_scene, radius, 0.05), _relief_over_the_whole_chart(coarse_scene, radius, 0.05)
+        assert got == want and got > 0, (radius, got, want)
