@@ -1,13 +1,14 @@
 """Latency benchmark: `shotsim simulate` as a user runs it (a new process each time), cold and warm, against
 `python -c "import jax"` timed in the same run, so that the ratio stays meaningful on a loaded machine.
 
-    python bench/latency.py [--repeat 3] [--cold 1] [--keep DIR] [-- extra simulate flags]
+    python bench/latency.py [--repeat 3] [--cold 1] [--keep DIR] [--source-each-run] [-- extra simulate flags]
 
 Each run is `python -m shotsim_cli.main simulate -q --out DIR ...` (the console script's path: the persistent
 compilation and executable caches on) with SHOTSIM_CACHE a fresh folder that holds only the default scene
 (copied from the user's cache, built there first if needed), so "cold" compiles everything and "warm" is the
-second, third, ... run on the same shapes. Prints one table (median, min, max of wall and of the child's
-user + system CPU seconds, each over its runs) and ends with
+second, third, ... run on the same shapes (shotsim's bytecode written by the first and reused after, as an
+installed copy has it; --source-each-run keeps PYTHONDONTWRITEBYTECODE). Prints one table (median, min, max
+of wall and of the child's user + system CPU seconds, each over its runs) and ends with
 `warm_wall_s=<median> cold_wall_s=<median> import_jax_s=<median> warm_over_import=<ratio>`.
 """
 from __future__ import annotations
@@ -59,12 +60,17 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="warm runs and `import jax` runs (median of these)")
     ap.add_argument("--cold", type=int, default=1, help="cold runs (each on a fresh cache folder)")
     ap.add_argument("--keep", help="the cache folder to use (default: a temporary one, removed)")
+    ap.add_argument("--source-each-run", action="store_true",
+                    help="keep PYTHONDONTWRITEBYTECODE if set (shotsim's modules compiled from source in every run)")
     ap.add_argument("extra", nargs="*", help="more `shotsim simulate` flags (after --)")
     a = ap.parse_args(argv)
     sys.path.insert(0, ROOT)
     tmp = tempfile.mkdtemp(prefix="shotsim-latency-")
     cache, out = a.keep or os.path.join(tmp, "cache"), os.path.join(tmp, "out")
-    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_") and k != "SHOTSIM_NO_COMPILE_CACHE"}
+    # PYTHONDONTWRITEBYTECODE dropped: every run after the first imports shotsim's compiled bytecode, as an
+    # installed copy does (jax's own, imported by the baseline, is compiled at install); --source-each-run keeps it
+    drop = {"SHOTSIM_NO_COMPILE_CACHE"} | (set() if a.source_each_run else {"PYTHONDONTWRITEBYTECODE"})
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_") and k not in drop}
     env.update(SHOTSIM_CACHE=cache, PYTHONPATH=ROOT + os.pathsep + env.get("PYTHONPATH", ""))
     sim = [sys.executable, "-m", "shotsim_cli.main", "simulate", "-q", "--out", out] + a.extra
     try:
@@ -78,7 +84,8 @@ def main(argv=None) -> int:
     finally:
         if not a.keep:
             shutil.rmtree(tmp, ignore_errors=True)
-    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; simulate flags: {a.extra or 'defaults'}")
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; simulate flags: {a.extra or 'defaults'}; "
+          f"bytecode {'never written' if 'PYTHONDONTWRITEBYTECODE' in env else 'written and reused'}")
     print("| run | n | wall median s | min | max | CPU median s |\n|---|---:|---:|---:|---:|---:|")
     print(row("`python -c \"import jax\"` (baseline)", base))
     print(row("`shotsim simulate`, cold (empty caches)", cold))

@@ -210,13 +210,14 @@ def internal_error_line(exc: BaseException) -> str:
 
 
 def main(argv=None) -> int:
-    """Entry point of the `shotsim` console script; returns the exit code (in-process callers get it too).
+    """The command line on argv (default sys.argv[1:]); returns the exit code (the console script, `console`,
+    then ends the process with it; in-process callers get it).
     The runtime settings (shotsim_cli.runtime.apply: XLA's options before jax loads, the cache directory, the
     size ladder) apply to every call; only the console script (argv None) turns on the persistent compilation
     cache: an in-process caller's jax configuration is its own."""
-    console = argv is None
+    from_console = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
-    return guarded(_apply_and_run, argv, console)
+    return guarded(_apply_and_run, argv, from_console)
 
 
 def _apply_and_run(argv, console: bool) -> int:
