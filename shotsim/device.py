@@ -220,19 +220,32 @@ def relief_m(scene: Scene, radius: float, *, stride_m: float = RELIEF_STRIDE_M) 
 
 
 def _relief(scene: Scene, radius: float, stride_m: float) -> float:
+    sampled = _relief_samples(scene, stride_m)
+    return 0.0 if sampled is None else deepest_within(*sampled, radius)
+
+
+def _relief_samples(scene: Scene, stride_m: float):
+    """The chart every ~stride_m: (P (m, n, 3) world points m, N (m, n, 3) inward normals, ok (m, n) bool on the
+    wall above ground, dt, dy: m per sample along each axis), or None when no chart point is on the wall."""
     r = scene.chart_r.astype(np.float64)
     theta = scene.chart_theta0 + scene.chart_dtheta * np.arange(r.shape[0])
     y = scene.chart_y0 + scene.chart_dy * np.arange(r.shape[1])
     z = scene.axis_xz[1] + r * np.sin(theta)[:, None]                            # chart_point's z, NaN off the wall
     ok = np.isfinite(r) & (np.nan_to_num(z, nan=-np.inf) > scene.ground_z + GROUND_TOL_M)
     if not ok.any():
-        return 0.0
+        return None
     r_mean = float(np.median(r[ok]))
     step_t = max(int(round(stride_m / (r_mean * scene.chart_dtheta))), 1)
     step_y = max(int(round(stride_m / scene.chart_dy)), 1)
     P = scene.chart_point(theta[::step_t, None], y[None, ::step_y], r[::step_t, ::step_y])   # the samples only
-    N, ok = scene.chart_normal_in[::step_t, ::step_y], ok[::step_t, ::step_y]
-    dt, dy = step_t * r_mean * scene.chart_dtheta, step_y * scene.chart_dy             # m per sample, each axis
+    return (P, scene.chart_normal_in[::step_t, ::step_y], ok[::step_t, ::step_y],
+            step_t * r_mean * scene.chart_dtheta, step_y * scene.chart_dy)
+
+
+def deepest_within(P, N, ok, dt: float, dy: float, radius: float) -> float:
+    """How much deeper (m, along N at the aim point) than an aim point P[i, j] a wall point P[i', j'] within
+    `radius` (m, over the sample spacing dt, dy along the 8 directions of the axes and diagonals) lies, at
+    most over the samples with ok; 0 where no pair is ok. P, N (m, n, 3); ok (m, n) bool."""
     deepest = -np.inf
     for a, b in ((1, 0), (0, 1), (1, 1), (1, -1), (-1, 0), (0, -1), (-1, -1), (-1, 1)):
         k = 1

@@ -187,6 +187,8 @@ def test_models_and_scenes_that_would_clip_the_footprint_are_refused(flat_scene)
 def _relief_over_the_whole_chart(scene, radius: float, stride_m: float) -> float:
     """shotsim.device's relief with every chart point built first and the samples taken from them (the plain
     reading of its docstring), for the check that sampling the chart first changes no bit."""
+    from shotsim.device import deepest_within
+
     r = scene.chart_r.astype(np.float64)
     theta = scene.chart_theta0 + scene.chart_dtheta * np.arange(r.shape[0])
     y = scene.chart_y0 + scene.chart_dy * np.arange(r.shape[1])
@@ -194,19 +196,8 @@ def _relief_over_the_whole_chart(scene, radius: float, stride_m: float) -> float
     ok = np.isfinite(r) & (np.nan_to_num(P[..., 2], nan=-np.inf) > scene.ground_z + GROUND_TOL_M)
     r_mean = float(np.median(r[ok]))
     st, sy = max(int(round(stride_m / (r_mean * scene.chart_dtheta))), 1), max(int(round(stride_m / scene.chart_dy)), 1)
-    P, N, ok = P[::st, ::sy], scene.chart_normal_in[::st, ::sy], ok[::st, ::sy]
-    dt, dy, deepest = st * r_mean * scene.chart_dtheta, sy * scene.chart_dy, -np.inf
-    for a, b in ((1, 0), (0, 1), (1, 1), (1, -1), (-1, 0), (0, -1), (-1, -1), (-1, 1)):
-        k = 1
-        while (k * a * dt) ** 2 + (k * b * dy) ** 2 <= radius ** 2:
-            i, j = k * a, k * b
-            src = (slice(max(i, 0), P.shape[0] + min(i, 0)), slice(max(j, 0), P.shape[1] + min(j, 0)))
-            dst = (slice(max(-i, 0), P.shape[0] + min(-i, 0)), slice(max(-j, 0), P.shape[1] + min(-j, 0)))
-            both = ok[dst] & ok[src]
-            if both.any():
-                deepest = max(deepest, float(np.max(np.einsum("ijk,ijk->ij", P[dst] - P[src], N[dst])[both])))
-            k += 1
-    return deepest
+    return deepest_within(P[::st, ::sy], scene.chart_normal_in[::st, ::sy], ok[::st, ::sy],
+                          st * r_mean * scene.chart_dtheta, sy * scene.chart_dy, radius)
 
 
 def test_relief_samples_the_chart_first_with_the_same_bits(coarse_scene):
