@@ -160,18 +160,13 @@ def test_gradient_matches_float64_finite_differences(flat_scene):
     data = sc.CalibData(jnp.asarray(sc_tcp), jnp.asarray(sc_axis), jnp.asarray(sc_vol),
                         *(jnp.asarray(to_sorted_order(sim.dev, a), jnp.float32) for a in (t, w, layer0)))
     z0 = np.array([0.01, 0.02, 0.1, -0.2, 0.1, 0.1])
-    import jax
-    g = np.asarray(jax.grad(sc.loss)(jnp.asarray(z0, jnp.float32), sim.dev, sim.layout, data, prior, n_blocks=2))
+    _, g = sc.loss_and_grad(jnp.asarray(z0, jnp.float32), sim.dev, data, prior, lay=sim.layout, n_blocks=2)
+    g = np.asarray(g)
     eps = 1e-5
     fd = np.array([(ref_loss(z0 + eps * e) - ref_loss(z0 - eps * e)) / (2 * eps) for e in np.eye(6)])
     np.testing.assert_allclose(g, fd, rtol=2e-2, atol=2e-3 * np.abs(fd).max())
     assert np.all(np.abs(fd) > 0)                      # every parameter moves the loss here
-
-    # Levenberg-Marquardt from the prior on this data lowers the per-face loss to its noise floor, 0.5
-    free = ("efficiency", "spread", "rebound_zone")
-    z_gn, trace = cal._gauss_newton(sim, data, prior, free, np.zeros(6), flat_scene.n_faces, 30)
-    assert trace[-1] < trace[0] and trace[-1] <= 0.52
-    assert not np.allclose(z_gn, 0.0)
+    # (Levenberg-Marquardt's convergence to the noise floor: the module's pair, chi2_reduced ~ 1)
 
 
 def test_model_file_round_trip_and_unknown_keys(tmp_path):
