@@ -26,7 +26,7 @@ CACHE = os.path.join(os.path.dirname(HERE), ".cache", "rosi")
 SOURCES = ("byte_array", "simple_message", "smpl_msg_connection", "socket/simple_socket", "socket/tcp_socket",
            "socket/tcp_client", "socket/tcp_server", "joint_data", "joint_traj_pt", "messages/joint_traj_pt_message",
            "messages/joint_message", "robot_status", "messages/robot_status_message")
-FLAGS = ("-std=c++11", "-O1", "-include", "cstdio", "-DSIMPLE_MESSAGE_LINUX", "-DSTDIOLOG")
+FLAGS = ("-std=c++11", "-O0", "-include", "cstdio", "-DSIMPLE_MESSAGE_LINUX", "-DSTDIOLOG")
 _lock = threading.Lock()
 
 
