@@ -3,13 +3,14 @@
 One synthetic pair shared by the module: a 2 m tunnel of 40 cm² faces (`shotsim tunnel`), one straight-circles
 section executed at constant speed (its log written as the emulator writes one), the "true" layer from hidden
 parameters (efficiency 0.85, spread 1.15, the crown's zone term 1.5x, rebound on concrete 0.05) with 3 mm noise
-per face. The fit must recover every identifiable parameter within 5 %, predict another trajectory within 10 mm
+per face; the fit is `shotsim calibrate`'s on that pair, read back from its files. The fit must recover every identifiable parameter within 5 %, predict another trajectory within 10 mm
 per m² at p95 (the prior model missing it by more), and its gradients must match float64 finite differences
 of the loss computed by shotsim.reference.
 """
 from __future__ import annotations
 
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -63,9 +64,16 @@ def pair(work):
     noisy = h + rng.normal(0.0, NOISE_M, h.shape)
     measured = write_measured_dir(work / "measured", scene, noisy, np.full(h.shape, NOISE_M))
     meas = cal.read_measured(str(measured), scene)
-    fit = cal.fit_params(sim, steps, meas)
+    # the fit is the command's (`shotsim calibrate`, sweeps.calibrate.fit_params on the run's executed log), read
+    # back from what it wrote: model.json's parameters and calibration.json's fit
+    out = work / "cal"
+    rc, stdout, err = call(["calibrate", "--measured", measured, "--run", run, "--out", out, "--no-validate"])
+    assert rc == 0, err
+    from shotsim.model_file import read_model_file
+    doc = json.loads((out / "calibration.json").read_text())
+    fit = SimpleNamespace(**doc["fit"], params=read_model_file(str(out / "model.json"))[1])
     return {"mesh": mesh, "run": run, "measured": measured, "sim": sim, "steps": steps, "true": true, "meas": meas,
-            "fit": fit, "log": log}
+            "fit": fit, "log": log, "cal_out": out, "cal_stdout": stdout}
 
 
 def test_recovers_the_identifiable_parameters(pair):
@@ -188,10 +196,7 @@ def test_model_file_round_trip_and_unknown_keys(tmp_path):
 
 
 def test_calibrate_command(pair, work):
-    out = work / "cal"
-    rc, stdout, err = call(["calibrate", "--measured", pair["measured"], "--run", pair["run"], "--out", out,
-                            "--no-validate"])
-    assert rc == 0, err
+    out, stdout = pair["cal_out"], pair["cal_stdout"]
     assert "calibrated" in stdout and "held" in stdout
     doc = json.loads((out / "model.json").read_text())
     assert set(doc) == {"params", "model", "calibration"}
