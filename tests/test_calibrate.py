@@ -3,9 +3,10 @@
 One synthetic pair shared by the module: a 2 m tunnel of 40 cm² faces (`shotsim tunnel`), one straight-circles
 section executed at constant speed (its log written as the emulator writes one), the "true" layer from hidden
 parameters (efficiency 0.85, spread 1.15, the crown's zone term 1.5x, rebound on concrete 0.05) with 3 mm noise
-per face; the fit is `shotsim calibrate`'s on that pair, read back from its files. The fit must recover every identifiable parameter within 5 %, predict another trajectory within 10 mm
-per m² at p95 (the prior model missing it by more), and its gradients must match float64 finite differences
-of the loss computed by shotsim.reference.
+per face; the fit is `shotsim calibrate`'s on that pair, read back from its files. The fit must recover every
+identifiable parameter within 5 %, predict another trajectory within 10 mm per m² at p95 (the prior model
+missing it by more), and its gradients must match float64 finite differences of the loss computed by
+shotsim.reference.
 """
 from __future__ import annotations
 
