@@ -3,7 +3,7 @@ uniform-speed run of sections and the per-section schedule, with the share of ju
 excess volume above it, and the schedule's robot limits. Writes OUT/sections.json and prints the summary.
 
     python bench/section_schedule.py [--out DIR] [--steps 16] [--limits robot] [--limits-quantile 0.1]
-        [--pump-sync] [--uniform-off-factor 1] [--w-deficit 8] [--w-below 0] [--sections 6] [--knots 8]
+        [--pump-sync] [--uniform-off-factor 1] [--w-deficit 0] [--w-below 0] [--w-share 1000] [--sections 6] [--knots 8]
 """
 from __future__ import annotations
 
@@ -31,6 +31,7 @@ def main() -> None:
     ap.add_argument("--uniform-off-factor", type=float, default=1.0)
     ap.add_argument("--w-deficit", type=float, default=SectionsOptions.w_deficit)
     ap.add_argument("--w-below", type=float, default=SectionsOptions.w_below)
+    ap.add_argument("--w-share", type=float, default=SectionsOptions.w_share)
     ap.add_argument("--learning-rate", type=float, default=SectionsOptions.learning_rate)
     ap.add_argument("--uniform-speeds", default="0.15,0.18,0.2,0.22,0.25,0.28,0.32,0.36")
     a = ap.parse_args()
@@ -39,7 +40,8 @@ def main() -> None:
     o = SectionsOptions(sections=a.sections, knots=a.knots, steps=a.steps, limits=a.limits,
                         learning_rate=a.learning_rate, uniform_speeds=a.uniform_speeds,
                         limits_quantile=a.limits_quantile, pump_sync=a.pump_sync,
-                        uniform_off_factor=a.uniform_off_factor, w_deficit=a.w_deficit, w_below=a.w_below)
+                        uniform_off_factor=a.uniform_off_factor, w_deficit=a.w_deficit, w_below=a.w_below,
+                        w_share=a.w_share)
     r = run_section_schedule(sim, Trajectory(), o, say=lambda s: print(f"[{time.time() - t0:7.1f} s] {s}", flush=True))
     os.makedirs(a.out, exist_ok=True)
     doc = {k: v for k, v in r.items() if not k.startswith("_")}

@@ -28,6 +28,7 @@ from typing import NamedTuple
 import numpy as np
 
 from shotsim.errors import InputError
+from shotsim.goal import judged_wall
 
 MEASURED, INTERPOLATED, UNMEASURED = 0, 1, 2
 FLAG_NAMES = ("measured", "interpolated", "unmeasured")
@@ -444,7 +445,7 @@ def measure_scans(before, after, *, mesh=None, units: str = "m", spec: MeasureSp
     reg = registration(layer, ref, what, spec)
     axis = mesh_rep.get("axis_xz_m") or section_centroid_xz(m)
     chart = face_chart(cen, axis)
-    judged = ~ref & (cen[:, 2] > ground + spec.reference_below_m)      # the wall: never the floor band
+    judged = ~ref & judged_wall(cen[:, 2], ground)      # the wall above the floor band (shotsim.goal)
     if y_range is not None:
         judged &= (cen[:, 1] >= y_range[0]) & (cen[:, 1] <= y_range[1])
     report = {"before": b_name, "after": a_name, "units": units, "spec": dataclasses.asdict(spec),

@@ -19,10 +19,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from shotsim import ParamError
-from shotsim.goal import Goal
+from shotsim.goal import Goal, judged_wall
 from shotsim.device import to_sorted_order
 from shotsim.metrics import METRIC_NAMES, nested, section_metrics
-from shotsim.model import GROUND_TOL_M
 
 if TYPE_CHECKING:
     from shotsim import Simulator, Trajectory
@@ -162,14 +161,14 @@ def sections_run(sim: Simulator, traj: Trajectory, options: SimulateOptions, pro
 
 def sections_compliance(sim: Simulator, h, doc: dict, goal: Goal) -> dict:
     """planner.compliance's report (with `outline`) of the --sections run's layer h (nf,) m mesh order over its
-    middle period: the faces above ground within increment / 2 of the lining window's centre
+    middle period: the judged faces (shotsim.goal.judged_wall) within increment / 2 of the lining window's centre
     (doc["lining"]["centre_m"]), the scene's mesh and axis; with goal's design line the per-face targets."""
     from planner.compliance import judge_layer
 
     scene = sim.scene
     cen = scene.face_centroids
     c, dy = float(doc["lining"]["centre_m"]), float(doc["increment"])
-    judged = (cen[:, 2] > scene.ground_z + GROUND_TOL_M) & (np.abs(cen[:, 1] - c) <= 0.5 * dy)
+    judged = judged_wall(cen[:, 2], scene.ground_z) & (np.abs(cen[:, 1] - c) <= 0.5 * dy)
     rep = judge_layer(goal, np.asarray(h, np.float64), scene.vertices, scene.faces, scene.axis_xz, judged)
     rep.pop("face_target_cm"), rep.pop("overbreak_m")
     rep["window_m"] = [c - 0.5 * dy, c + 0.5 * dy]

@@ -21,6 +21,13 @@ thickness, i.e. least concrete, until a concrete-per-metre metric exists).
 Parts (`PARTS`): "lining" (the steady-state lining of a run of sections at each set's chosen increment,
 docs/lining.md), or one section's centred "1/3", "2/3" or whole "3/3".
 
+The judged faces (`judged_wall`, one definition for every layer a requirement judges: predicted, executed,
+measured, and the objectives that aim at it): the wall above the floor band, i.e. the faces whose centroid is
+more than FLOOR_BAND_M above the floor top. The band below is the footing, which the paths do not spray (their
+lowest nozzle, z_start, is 0.5 m by default: SPEC §14's "floor band, below the lowest nozzle"); a minimum over
+it could never be met by any speed. The §6 metrics (mean, nstd, coverage) keep their own faces (all above
+ground + GROUND_TOL_M). docs/measure.md "Which faces are judged".
+
 The design line (`DesignLine`): the theoretical excavation line, a standard profile of `shotsim tunnel`, a
 polyline file or a mesh, with a design thickness D. Per face the target is max(t_min, overbreak + D)
 (`Goal.face_target_cm`; t_min the goal's `min_cm >=` bound, 0 without one), the overbreak measured along the
@@ -41,6 +48,13 @@ JUDGED = ("part", "face", "m2")
 MEAN, COVERAGE, MIN = "mean_cm", "coverage", "min_cm"
 BELOW_TARGET, MISSING = "below_target", "missing_m3"
 TARGET_METRICS = (BELOW_TARGET, MISSING)      # rules that need a design line (a per-face target)
+FLOOR_BAND_M = 0.5       # faces up to this far above the floor top are not judged (the footing band; docstring)
+
+
+def judged_wall(z_m, ground_z, band_m: float = FLOOR_BAND_M):
+    """(nf,) bool (numpy or jax, as z_m): the faces a requirement judges, centroid height z_m (nf,) m more than
+    band_m above the floor top ground_z (m): the wall above the floor band (module docstring)."""
+    return z_m > ground_z + band_m
 ATOL = 1e-12                            # a rule holds within this of its bound (float noise of the columns)
 _NAMES = {"mean": "mean_cm", "min": "min_cm", "max": "max_cm", "std": "std_cm", "nstd": "nstd",
           "coverage": "coverage", "cov": "coverage", "below_target": BELOW_TARGET, "missing_m3": MISSING,

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from shotsim.errors import InputError
-from shotsim.goal import COVERAGE, MEAN, Goal, GoalError
+from shotsim.goal import COVERAGE, MEAN, Goal, GoalError, judged_wall
 from shotsim.metrics import METRIC_NAMES, section_bounds, weighted_metrics, window_weights
 from shotsim.model import GROUND_TOL_M, SECTION_EDGE_M
 
@@ -80,7 +80,8 @@ class LiningPlan:
     splat_face (n_sp,) int32 sorted-face index of each face above ground on the raster; splat_node,
     splat_w (n_sp, 4) its nodes and bilinear weights; node_inv (n_s n_y,) 1 / sum of weights (0: no face).
     Window: win_face (F,) sorted-face indices of the faces above ground within the widest window, by
-    |y - c|; win_dy (F,) y - c (m); win_row, win_a (F,) raster row below the face and fraction to the next.
+    |y - c|; win_dy (F,) y - c (m); win_row, win_a (F,) raster row below the face and fraction to the next;
+    win_judged (F,) f32 1 on the faces a requirement judges (shotsim.goal.judged_wall), 0 on the floor band.
     Increments (n_inc,): nominal values (m) and boxes box_lo..box_hi a traced value may take; slot_nf
     (n_inc,) the window prefix length. The shifted reads of each increment: of its K = floor((reach_m +
     (hi + edge_m) / 2) / lo) shifts each side, only the (face, k) whose read can land on the raster for
@@ -100,6 +101,7 @@ class LiningPlan:
     win_dy: jax.Array
     win_row: jax.Array
     win_a: jax.Array
+    win_judged: jax.Array
     increments: jax.Array
     box_lo: jax.Array
     box_hi: jax.Array
@@ -196,6 +198,7 @@ def lining_plan(sim, increments=None, *, box=None, centre_m: float | None = None
     slot_nf = np.searchsorted(adist, 0.5 * hi + 0.5 * edge_m + 1e-9, side="right")
     slot_k = np.floor((reach + 0.5 * hi + 0.5 * edge_m) / lo).astype(np.int64)
     uw = (s[win] - s0) / g
+    judged = judged_wall(np.asarray(sim.dev.face_z, np.float64)[win], float(sim.scene.ground_z))
     reads = _sample_reads(dy[win] + c - y0, g, n_y, lo, hi, slot_nf, slot_k)
     groups = _sample_groups(nominal, [p.size for p, _ in reads], slot_nf, max_groups)
     tables = [_sample_table([reads[i] for i in grp]) for grp in groups]
@@ -204,7 +207,7 @@ def lining_plan(sim, increments=None, *, box=None, centre_m: float | None = None
     return LiningPlan(
         face_y=f32(y), splat_face=i32(sp), splat_node=i32(node), splat_w=f32(w), node_inv=f32(node_inv),
         win_face=i32(win), win_dy=f32(dy[win]), win_row=i32(np.floor(uw)), win_a=f32(uw - np.floor(uw)),
-        increments=f32(nominal), box_lo=f32(lo), box_hi=f32(hi), slot_nf=i32(slot_nf),
+        win_judged=f32(judged),         increments=f32(nominal), box_lo=f32(lo), box_hi=f32(hi), slot_nf=i32(slot_nf),
         samp_face=tuple(i32(f) for f, _ in tables), samp_k=tuple(f32(k) for _, k in tables), centre_m=c,
         reach_m=reach, cell_m=g, edge_m=float(edge_m), s0=s0, y0=y0, n_s=n_s, n_y=n_y, groups=groups,
         group_faces=tuple(max(int(slot_nf[i]) for i in grp) for grp in groups))
@@ -265,11 +268,14 @@ def _sample_table(reads) -> tuple:
     return face, k_out
 
 
-def lining_metrics_of(H, w, target=None):
+def lining_metrics_of(H, w, target=None, judged=None):
     """The lining's metrics of values H (..., F) m with weights w: shotsim.metrics.weighted_metrics (§6) and
     RULE_METRICS (`rule_metrics`); with target (F,) m, a per-face target thickness, also TARGET_METRICS
-    (`target_metrics`)."""
-    return {**weighted_metrics(H, w), **rule_metrics(H, w), **({} if target is None else target_metrics(H, w, target))}
+    (`target_metrics`). judged (F,) 0/1: the faces a requirement judges (shotsim.goal.judged_wall; default
+    all): RULE_METRICS and TARGET_METRICS are taken over w x judged, §6's over w."""
+    wj = w if judged is None else w * judged
+    return {**weighted_metrics(H, w), **rule_metrics(H, wj),
+            **({} if target is None else target_metrics(H, wj, target))}
 
 
 def target_metrics(H, w, target):
@@ -418,7 +424,8 @@ def lining_metrics(plan: LiningPlan, h, increments=None, target_m=None):
     inc = _increments_of(plan, increments)
     h2, lead = _flat(h)
     tw = None if target_m is None else _float(target_m)[plan.win_face]            # (F,) on the window faces
-    m = _over_slots(plan, h2, inc, lambda H, w: lining_metrics_of(H.T, w, None if tw is None else tw[:H.shape[0]]))
+    m = _over_slots(plan, h2, inc, lambda H, w: lining_metrics_of(H.T, w, None if tw is None else tw[:H.shape[0]],
+                                                                  plan.win_judged[:H.shape[0]]))
     inside = (inc >= plan.box_lo) & (inc <= plan.box_hi)
     m = {k: jnp.where(inside[:, None], x, jnp.nan).T.reshape(lead + inc.shape) for k, x in m.items()}
     y_lo, y_hi = jax.vmap(lambda hh: section_bounds(hh, plan.face_y))(h2)
@@ -472,16 +479,18 @@ def run_lining_metrics(h, face_y, face_z, ground_z: float, increment, *, centre_
     --increment DY`): h (..., nf) m with face centroid y, z (nf,) in the same face order; increment m,
     scalar or (...,); the window [c - Δy/2, c + Δy/2] with the soft ends and weights of `lining_metrics`,
     c = centre_m (scalar or (...,)) or else the middle of the layer's §6 section bounds (the middle of the
-    run, away from both ends). Returns dict of (...,): METRIC_NAMES, increment_m, centre_m."""
+    run, away from both ends); RULE_METRICS over the judged faces (shotsim.goal.judged_wall). Returns dict of
+    (...,): METRIC_NAMES, RULE_METRICS, increment_m, centre_m."""
     face_y, face_z = jnp.asarray(face_y), jnp.asarray(face_z)
     above = face_z > ground_z + GROUND_TOL_M
+    judged = judged_wall(face_z, ground_z).astype(jnp.float32)
     auto = centre_m is None
 
     def one(hh, d, c):
         if auto:
             y_lo, y_hi = section_bounds(hh, face_y)
             c = 0.5 * (y_lo + y_hi)
-        m = lining_metrics_of(hh, window_weights(face_y - c, d, edge_m) * above)
+        m = lining_metrics_of(hh, window_weights(face_y - c, d, edge_m) * above, judged=judged)
         m.update(increment_m=d, centre_m=c)
         return m
 

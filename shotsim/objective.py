@@ -215,7 +215,8 @@ def lining_objective(dev, traj, increment, spec: SimSpec, objective: ObjectiveSp
     shotsim.lining.lining_plan(box=...): NaN outside it), from the smooth layer of `simulate_phases`.
     Differentiable in traj and in the increment together (the lining is linear in the layer and piecewise
     linear in the increment). With objective.minimise "concrete" J is `concrete_value`: the steps' pumped
-    volume over the increment plus the rules' smooth penalties (aux gains concrete_m3_per_m). Returns (J ()
+    volume over the increment plus the rules' smooth penalties on the judged faces (plan.win_judged,
+    shotsim.goal.judged_wall; aux gains concrete_m3_per_m). Returns (J ()
     mean over pump phases, aux dict as `section_objective`'s)."""
     from shotsim.lining import lining_values
 
@@ -226,7 +227,8 @@ def lining_objective(dev, traj, increment, spec: SimSpec, objective: ObjectiveSp
     st = {k: jnp.where(inside, v[:, 0], jnp.nan) for k, v in lining_soft_stats(H, w, objective).items()}
     if objective.minimise == "concrete":
         st["concrete_m3_per_m"] = jnp.where(inside, pumped / increment, jnp.nan)
-        J = concrete_value(st["concrete_m3_per_m"], rule_stats(H[:, 0], w[:, 0], objective), objective)
+        J = concrete_value(st["concrete_m3_per_m"], rule_stats(H[:, 0], w[:, 0] * plan.win_judged, objective),
+                           objective)
     else:
         J = objective_value(st, objective)
     aux = {k: jnp.mean(v) for k, v in st.items()}

@@ -459,19 +459,35 @@ def run_grad(sim, cfg: GradConfig, starts: np.ndarray, out_dir: str, *, sweep_re
             if r["run_id"] not in have:
                 need[r["run_id"]] = ends[r["run_id"]]
         if need:
-            trajs, ids = list(need.values()), list(need)
-            # every end point's row on one lining setup (all end points, so a resume gets the same), its grid
-            # holding the optimised increments too
-            kw = dict(prov=prov, lining=lining_mod.setup_for(
-                sim.scene, list(ends.values()), goal=cfg.selection_goal(),
-                extra_increments=[r.get("end_" + INCREMENT) for r in done.values() if INCREMENT in cfg.names]))
-            if runner is None:
-                engine.run_sets(sim, trajs, ids, out_dir, **kw)
-            else:
-                runner(trajs, ids, out_dir, **kw)
+            for trajs, ids, setup in final_batches(sim, cfg, need, ends, done):
+                kw = dict(prov=prov, lining=setup)
+                if runner is None:
+                    engine.run_sets(sim, trajs, ids, out_dir, **kw)
+                else:
+                    runner(trajs, ids, out_dir, **kw)
             total_sims += len(need)
     best = best_row(out_dir, cfg)
     return GradSummary(len(starts), optimised, len(need), total_sims, best, time.perf_counter() - t0, out_dir)
+
+
+def final_batches(sim, cfg: GradConfig, need: dict, ends: dict, done: dict) -> list:
+    """The end points' final rows to simulate, as [(trajectories, run ids, sweeps.lining.LiningSetup)]. need:
+    {run_id: Trajectory} not yet in the dataset; ends: every end point's; done: {start: grad row}. A
+    least-concrete goal with the increment optimised keeps each end point's OWN optimised increment (one fixed
+    setup per end point: the concrete per metre it was optimised for); otherwise every end point on one
+    setup (all end points, so a resume gets the same) whose grid holds the optimised increments too, the
+    increment chosen by the goal's chooser."""
+    from shotsim.goal import CONCRETE
+
+    goal = cfg.selection_goal()
+    if goal.minimise == CONCRETE and INCREMENT in cfg.names:
+        inc = {r["run_id"]: float(r["end_" + INCREMENT]) for r in done.values()}
+        return [([t], [rid], lining_mod.setup_for(sim.scene, [t], goal=goal, increment=inc[rid]))
+                for rid, t in need.items()]
+    setup = lining_mod.setup_for(sim.scene, list(ends.values()), goal=goal,
+                                 extra_increments=[r.get("end_" + INCREMENT) for r in done.values()
+                                                   if INCREMENT in cfg.names])
+    return [(list(need.values()), list(need), setup)]
 
 
 def best_row(out_dir: str, cfg: GradConfig) -> dict | None:

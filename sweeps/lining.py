@@ -5,7 +5,7 @@ simulation), with ONE `LiningSetup` per sweep so that every batch shares one pla
 
 Columns (float64, `LINING_COLUMNS`): lining_mean_cm, lining_std_cm, lining_nstd, lining_max_cm,
 lining_coverage (the lining metrics at the chosen increment), increment_m (m) and advance_m_per_min
-(= increment / projection time x 60); for the requirement rules (shotsim.goal), lining_min_cm (the thinnest
+(= increment / projection time x 60); for the requirement rules (shotsim.goal), lining_min_cm (the thinnest judged
 window face) and lining_p5_cm (the 5th percentile, shotsim.lining.rule_metrics) at the same increment; with
 a design line (the sweep's goal's, `LiningSetup.design`) against each face's target max(t_min, overbreak + D)
 (shotsim.goal.Goal.face_target_cm, shotsim.lining.target_metrics): lining_below_target (share of the window

@@ -38,6 +38,7 @@ the speed_knots list column, grad/*.parquet with start_/end_ per box name), plus
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 
 import numpy as np
@@ -247,7 +248,9 @@ def start_limits(bounds, row: dict) -> dict:
 def executed_lining(sim, row: dict, goal) -> dict:
     """A row planned, executed in virtual time and deposited (results.executable.evaluate: the flow following
     the speed, as `shotsim plan` writes it): {run_id, planned_nstd (the row's own lining nstd at its
-    increment), executed_nstd, executed_mean_cm, meets_goal_executed, lumps_max_ratio}."""
+    increment), executed_nstd, executed_mean_cm, meets_goal_executed, executed_max_cm, concrete_m3_per_m (the
+    row's pumped concrete per metre at its increment: the flow follows the speed, so the robot pumps what the
+    plan pumps per metre of path)}."""
     import pyarrow as pa
 
     from results import analysis
@@ -258,7 +261,12 @@ def executed_lining(sim, row: dict, goal) -> dict:
     lin = c["executed"]["lining"]
     return {"run_id": row.get("run_id"), "planned_nstd": float(c["planned"]["lining"]["nstd"]),
             "executed_nstd": float(lin["nstd"]), "executed_mean_cm": float(lin["mean_cm"]),
-            "meets_goal_executed": bool(analysis.meets(ex, goal)[0]), "executed_max_cm": float(lin["max_cm"])}
+            "meets_goal_executed": bool(analysis.meets(ex, goal)[0]), "executed_max_cm": float(lin["max_cm"]),
+            "concrete_m3_per_m": _float_or_none(row.get("concrete_m3_per_m"))}
+
+
+def _float_or_none(v):
+    return None if v is None or not math.isfinite(float(v)) else float(v)
 
 
 def against_start(sim, bounds, start_row: dict, end_row: dict | None, goal) -> dict:
@@ -268,21 +276,34 @@ def against_start(sim, bounds, start_row: dict, end_row: dict | None, goal) -> d
     lim = start_limits(bounds, start_row)
     start = executed_lining(sim, start_row, goal)
     end = executed_lining(sim, end_row, goal) if end_row is not None else None
-    return {**verdict(start, end), "start_limits": lim, "start": start, "end": end}
+    return {**verdict(start, end, compared_key(goal)), "start_limits": lim, "start": start, "end": end}
 
 
-def verdict(start: dict, end: dict | None) -> dict:
+def compared_key(goal) -> str:
+    """The figure the verdict compares: what the sweep optimises (concrete_m3_per_m for a least-concrete goal,
+    else the executed lining nstd)."""
+    from shotsim.goal import CONCRETE
+
+    return CONCRETE if goal.minimise == CONCRETE else "executed_nstd"
+
+
+VERDICT_NAMES = {"executed_nstd": "executed lining nstd", "concrete_m3_per_m": "concrete per metre (m³/m)"}
+
+
+def verdict(start: dict, end: dict | None, key: str = "executed_nstd") -> dict:
     """{result, why} of a start and the best end point (executed_lining dicts; end None when no end point
-    meets the goal): result "end" when the end point meets the goal as executed with an executed lining nstd
-    at most the start's, else "start" (nothing better was found: the start is returned)."""
+    meets the goal), compared on key (`compared_key`: the executed lining nstd, or concrete_m3_per_m for a
+    least-concrete goal): result "end" when the end point meets the goal as executed with key at most the
+    start's, else "start" (nothing better was found: the start is returned)."""
     if end is None:
         return {"result": "start", "why": "no end point meets the goal: the start is returned"}
-    if end["meets_goal_executed"] and end["executed_nstd"] <= start["executed_nstd"]:
-        return {"result": "end", "why": f"the best end point's executed lining nstd {end['executed_nstd']:.4f} <= "
-                                        f"the start's {start['executed_nstd']:.4f}"}
-    return {"result": "start", "why": f"nothing better than the start: the best end point's executed lining nstd "
-            f"{end['executed_nstd']:.4f}" + ("" if end["meets_goal_executed"] else " (misses the goal executed)")
-            + f" against the start's {start['executed_nstd']:.4f}: the start is returned"}
+    name, e, s = VERDICT_NAMES.get(key, key), end.get(key), start.get(key)
+    fmt = lambda v: "n/a" if v is None else f"{v:.4f}"
+    if end["meets_goal_executed"] and e is not None and s is not None and e <= s:
+        return {"result": "end", "why": f"the best end point's {name} {fmt(e)} <= the start's {fmt(s)}"}
+    return {"result": "start", "why": f"nothing better than the start: the best end point's {name} "
+            f"{fmt(e)}" + ("" if end["meets_goal_executed"] else " (misses the goal executed)")
+            + f" against the start's {fmt(s)}: the start is returned"}
 
 
 def looser_paths(sim, start_row: dict, slow_fraction: float) -> list[dict]:

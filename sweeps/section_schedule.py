@@ -3,16 +3,18 @@ and the design line").
 
 A run of N sections of one set (y0 of the first, then every increment m back along the tunnel) sprays against the
 design line's per-face target t_f = max(t_min, overbreak_f + D) (planner.design_line, shotsim.goal.Goal
-.face_target_cm) over the run's judged window: the faces above ground at least `radius + FOOTPRINT_M` inside the
-first and the last section centre (every judged face gets its full share of the neighbouring sections), at or
-above the path's lowest height z_start (below it the path does not spray: the floor band).
+.face_target_cm) over the run's judged window: the judged faces (shotsim.goal.judged_wall: above the floor band)
+at least `radius + FOOTPRINT_M` inside the first and the last section centre (every judged face gets its full
+share of the neighbouring sections).
 
 1. Uniform plans: the run at constant speeds `uniform_speeds` (no knots), evaluated exactly (the exact kernel);
    the best uniform plan is the one with the least excess volume above target among those whose area share
    below target is at most `below_max` (the least share below target when none is).
 2. The per-section schedule: from the best uniform plan, every section's own knots (N, K) (and, with
    pump_sync, its off-speed factor; with increment_slack_m > 0, every gap's increment) optimised together with
-   optax adam on shotsim.section_objective.run_objective, vmapped over the sections, in the sigmoid box
+   optax adam on shotsim.section_objective.run_objective (least excess volume above target, with a smooth hinge
+   on the share below target above the best uniform plan's smooth share: what step 3 judges), vmapped over the
+   sections, in the sigmoid box
    reparametrisation of sweeps.grad. With the robot's limits (limits "robot") every section's knot box lies
    inside its own planned section's SpeedBounds at the run's speed (sweeps.schedule.knot_boxes: v_max, v_floor,
    the TCP acceleration between knots), so every point of the box is a schedule the robot executes.
@@ -46,7 +48,8 @@ class SectionsOptions:
     design_thickness_cm D; min_cm t_min), below_max (the share below target a uniform plan may leave),
     uniform_speeds (the constant speeds tried, m/s, comma-separated), limits ("robot" or "box"), pump_sync
     (each section's off-speed factor optimised too), increment_slack_m (each gap's increment within
-    increment -+ this; 0: fixed), steps and learning_rate of adam, the objective's w_deficit, w_below and eps_cm (shotsim.section_objective.TargetSpec)."""
+    increment -+ this; 0: fixed), steps and learning_rate of adam, the objective's w_deficit, w_below,
+    w_share, share_eps_cm, share_tol and eps_cm (shotsim.section_objective.TargetSpec)."""
 
     sections: int = _f(6, "sections in the run (>= 3)")
     increment: float = _f(0.6, "distance between the sections, m")
@@ -67,9 +70,14 @@ class SectionsOptions:
     increment_slack_m: float = _f(0.0, "each gap's increment optimised within increment -+ this, m (0: fixed)")
     steps: int = _f(24, "adam iterations")
     learning_rate: float = _f(0.03, "adam learning rate in the box's logit space")
-    w_deficit: float = _f(8.0, "weight of the volume missing below target against the excess")
+    w_deficit: float = _f(0.0, "weight of the volume missing below target against the excess (0: judged by "
+                          "the share below target only)")
     w_below: float = _f(0.0, "weight of the smooth share below target")
-    eps_cm: float = _f(1.0, "softness of the objective's hinges, cm")
+    w_share: float = _f(1000.0, "weight of the hinge on the smooth share below target above the best uniform "
+                        "plan's (what the schedule is judged by)")
+    share_eps_cm: float = _f(0.2, "softness of the below-target step in the smooth share, cm")
+    share_tol: float = _f(0.002, "softness of the share's hinge (a share)")
+    eps_cm: float = _f(1.0, "softness of the objective's volume hinges, cm")
 
     def speeds(self) -> np.ndarray:
         try:
@@ -109,8 +117,7 @@ def run_targets(sim, base: Trajectory, o: SectionsOptions) -> dict:
     sorted face order (the design line's target; face areas on the judged window, 0 elsewhere), window_m
     (lo, hi), goal}. SectionScheduleError when the window is empty or the run leaves the mesh."""
     from shotsim.device import to_sorted_order
-    from shotsim.goal import DesignLine, Goal
-    from shotsim.model import GROUND_TOL_M
+    from shotsim.goal import DesignLine, Goal, judged_wall
     from shotsim.objective import FOOTPRINT_M
     from sweeps.lining import face_target_m
 
@@ -124,8 +131,7 @@ def run_targets(sim, base: Trajectory, o: SectionsOptions) -> dict:
         raise SectionScheduleError(f"no judged window: {o.sections} sections every {o.increment:g} m span "
                                    f"{2 * span:.2f} m, less than the footprint 2 x {half:.2f} m (more sections)")
     cen = scene.face_centroids
-    z_lo = scene.ground_z + max(GROUND_TOL_M, float(base.z_start))
-    judged = (cen[:, 2] >= z_lo) & (cen[:, 1] >= lo) & (cen[:, 1] <= hi)
+    judged = judged_wall(cen[:, 2], scene.ground_z) & (cen[:, 1] >= lo) & (cen[:, 1] <= hi)
     target = face_target_m(sim, (o.design, o.design_thickness_cm, o.min_cm)).astype(np.float64)
     weight = np.asarray(to_sorted_order(sim.dev, np.where(judged, scene.face_areas, 0.0)), np.float64)
     return {"y0s": y0s, "target_m": target, "weight_m2": weight, "window_m": (float(lo), float(hi)), "goal": goal}
@@ -231,7 +237,7 @@ def split_vector(p, o: SectionsOptions, xp=np):
 def optimise(sim, base: Trajectory, tg: dict, lo, hi, o: SectionsOptions, say, on_iter=None) -> dict:
     """Adam on run_objective over the box [lo, hi] (sigmoid reparametrisation), from the base's constant
     speed (knots 1, the base's f, the increment) clipped into the box. {p (d,) the point of least J seen, trace [J],
-    traces (compilations of the step)}."""
+    traces (compilations of the step), share_cap (the start's smooth share below target: the objective's cap)}."""
     import jax
     import jax.numpy as jnp
     import optax
@@ -239,7 +245,8 @@ def optimise(sim, base: Trajectory, tg: dict, lo, hi, o: SectionsOptions, say, o
     from shotsim.objective import objective_sizes
     from shotsim.section_objective import TargetSpec, run_objective
 
-    tspec = TargetSpec(eps_cm=o.eps_cm, w_deficit=o.w_deficit, w_below=o.w_below).check()
+    tspec = TargetSpec(eps_cm=o.eps_cm, w_deficit=o.w_deficit, w_below=o.w_below, w_share=o.w_share,
+                       share_eps_cm=o.share_eps_cm, share_tol=o.share_tol).check()
     slow = split_vector(lo, o)
     corner = section_trajectories(base, tg["y0s"], slow[0], slow[1] if o.pump_sync else None)
     nv, ns = objective_sizes(sim.measure(corner), sim.ladder)
@@ -252,15 +259,15 @@ def optimise(sim, base: Trajectory, tg: dict, lo, hi, o: SectionsOptions, say, o
     opt = optax.adam(o.learning_rate)
     traces = []
 
-    def loss(u, dev):
+    def loss(u, dev, cap):
         p = lo_j + (hi_j - lo_j) * jax.nn.sigmoid(u)
         knots, f, incs = split_vector(p, o, jnp)
-        return run_objective(dev, arrays, y0, knots, f, incs, target, weight, spec, tspec)
+        return run_objective(dev, arrays, y0, knots, f, incs, target, weight, spec, tspec, share_max=cap)
 
     @jax.jit
-    def step(u, state, dev):
+    def step(u, state, dev, cap):
         traces.append(1)
-        (J, aux), g = jax.value_and_grad(loss, has_aux=True)(u, dev)
+        (J, aux), g = jax.value_and_grad(loss, has_aux=True)(u, dev, cap)
         upd, state = opt.update(g, state, u)
         return optax.apply_updates(u, upd), state, J, aux
 
@@ -271,9 +278,12 @@ def optimise(sim, base: Trajectory, tg: dict, lo, hi, o: SectionsOptions, say, o
     z = np.clip((start - lo) / width, 0.02, 0.98)
     u = jnp.asarray(np.log(z / (1 - z)), jnp.float32)
     state = opt.init(u)
+    # the share cap: the start's (the best uniform plan's) smooth share below target, from one step at no cap
+    cap = jnp.float32(float(step(u, state, sim.dev, jnp.float32(1.0))[3]["below"]) if o.w_share > 0 else 1.0)
+    say(f"sections adam: smooth share below target at most the uniform plan's {100 * float(cap):.2f} %")
     best_J, best_u, trace = np.inf, u, []
     for it in range(o.steps + 1):
-        u_next, state_next, J, aux = step(u, state, sim.dev)
+        u_next, state_next, J, aux = step(u, state, sim.dev, cap)
         J = float(J)
         trace.append(J)
         if np.isfinite(J) and J < best_J:
@@ -284,7 +294,7 @@ def optimise(sim, base: Trajectory, tg: dict, lo, hi, o: SectionsOptions, say, o
             f"{100 * float(aux['below']):.1f} %)")
         u, state = u_next, state_next
     p = np.asarray(lo + width * (1.0 / (1.0 + np.exp(-np.asarray(best_u, np.float64)))))
-    return {"p": p, "trace": trace, "traces": len(traces), "best_J": best_J}
+    return {"p": p, "trace": trace, "traces": len(traces), "best_J": best_J, "share_cap": float(cap)}
 
 
 def scaled_to_share(sim, base, tg, knots, f, y0s, share: float, floor, *, iters: int = 8) -> tuple:
@@ -348,7 +358,7 @@ def run_section_schedule(sim, base: Trajectory, o: SectionsOptions, say=None, on
         f"excess {m['excess_m3']:.4f} m3 (uniform {best['excess_m3']:.4f}): {100 * red:.1f} % less; knots x{c:.3f}")
     sched = {"speed_mps": v, "knots": knots.tolist(), "off_speed_factor": np.asarray(f).tolist(),
              "increments_m": np.asarray(incs).tolist(), "y0_m": y0s.tolist(), "scale": c, "tcp_accel": base_v.tcp_accel,
-             **m, "violations": vio, "adam": {k: res[k] for k in ("trace", "traces", "best_J")},
+             **m, "violations": vio, "adam": {k: res[k] for k in ("trace", "traces", "best_J", "share_cap")},
              "knot_box": {"lo": k_lo.tolist(), "hi": k_hi.tolist()}}
     return {"options": dataclasses.asdict(o), "params": base_v.to_dict(), "window_m": list(tg["window_m"]),
             "y0s": tg["y0s"].tolist(), "uniform": rows, "best_uniform": {**best, "violations": uni_vio},

@@ -145,6 +145,33 @@ def test_no_overlap_gives_the_section(default_sim, runs):
     assert float(p["section_width_m"]) < 0.9
 
 
+def test_rules_judge_the_wall_above_the_floor_band(default_sim):
+    """The requirement's faces (shotsim.goal.judged_wall): a layer bare on the floor band and 2 cm + 1 cm per m of
+    height above it. The exact run's minimum is 2 cm + the lowest judged face's height (float64 numpy over the
+    window faces above the band). The periodised lining's window is judged on the same faces
+    (LiningPlan.win_judged), and its copies only add, so its minimum is at least that; §6's coverage still
+    counts the bare band (< 1)."""
+    from shotsim.goal import FLOOR_BAND_M, judged_wall
+    from shotsim.lining import lining_metrics, lining_plan, run_lining_metrics
+
+    dev, g = default_sim.dev, float(default_sim.scene.ground_z)
+    z, y = np.asarray(dev.face_z, np.float64), np.asarray(dev.face_y, np.float64)
+    wall = judged_wall(z, g)
+    assert not judged_wall(np.array([g + FLOOR_BAND_M]), g)[0] and judged_wall(np.array([g + FLOOR_BAND_M + 1e-6]), g)[0]
+    h = np.where(wall, 0.02 + 0.01 * (z - g), 0.0)
+    plan = lining_plan(default_sim, [1.0], centre_m=0.0, reach_m=REACH_M)
+    np.testing.assert_array_equal(np.asarray(plan.win_judged) > 0, wall[np.asarray(plan.win_face)])
+    inside = np.abs(y) < 0.5 + 0.5 * plan.edge_m                      # window weight > 0
+    want = 100 * h[inside & wall].min()
+    assert want == pytest.approx(2.0 + FLOOR_BAND_M, abs=0.05)        # the band's top edge
+    e = run_lining_metrics(h, dev.face_y, dev.face_z, g, 1.0, centre_m=0.0)
+    assert float(e["min_cm"]) == pytest.approx(want, rel=1e-5)
+    assert float(e["p5_cm"]) >= want - 0.1                            # within one bin (1 mm) of a judged value
+    p = lining_metrics(plan, h)
+    assert float(p["min_cm"][0]) >= want * (1 - 1e-5)
+    assert float(p["coverage"][0]) < 0.99 and float(e["coverage"]) < 0.99
+
+
 def _reference_values(scene, dev, lay, plan, h, d):
     """float64 numpy reference of the periodisation (independent code from the definition in
     docs/lining.md, on the plan's raster grid): (face indices (sorted order), H (m), window weights)."""

@@ -12,6 +12,7 @@ import pytest
 
 from cli_util import assert_one_error_line, cache, call, coarse_mesh, work  # noqa: F401 (fixtures)
 from shotsim.device import to_sorted_order
+from shotsim.goal import judged_wall
 
 SET = ["--path", "straight-circles", "--speed", 0.4, "--radius", 0.2, "--frequency", 3, "--points-per-circle", 8]
 LINING_KEYS = {"increment_m", "mean_cm", "std_cm", "nstd", "max_cm", "coverage", "min_cm", "p5_cm",
@@ -96,7 +97,7 @@ def _check_sections_compliance(mesh, out, m, stdout):
     cen, area = np.asarray(rock.triangles_center), np.asarray(rock.area_faces)
     lo, hi = comp["window_m"]
     assert hi - lo == pytest.approx(0.3) and abs(0.5 * (lo + hi)) < 0.03
-    judged = (cen[:, 2] > 0.01) & (cen[:, 1] >= lo) & (cen[:, 1] <= hi)
+    judged = judged_wall(cen[:, 2], 0.0) & (cen[:, 1] >= lo) & (cen[:, 1] <= hi)    # above the floor band
     st = comp["stats"]
     assert st["faces"] == int(judged.sum()) > 100
     assert st["mean_cm"] == pytest.approx(100 * np.average(h[judged], weights=area[judged]), rel=1e-5)

@@ -18,6 +18,7 @@ from planner import measure as M
 from planner.layer_cells import cell_layer, face_chart
 from planner.mesh_io import load_mesh
 from planner.scanner import after_vertices
+from shotsim.goal import judged_wall
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +68,7 @@ def test_measured_layer_matches_the_exact_one_per_m2(measured, scan_pair):
     face_err = (t - true)[np.isfinite(t) & np.isfinite(true)]
     assert abs(np.median(face_err)) < 1e-3 and np.percentile(np.abs(face_err), 90) < 0.006
     cen, _, area = M.face_frames(mesh.vertices, mesh.faces)
-    judged = cen[:, 2] > doc["ground_z_m"] + 0.15
+    judged = judged_wall(cen[:, 2], doc["ground_z_m"])        # the requirement's faces (shotsim.goal)
     true_volume = float(np.sum((area * true)[judged]))          # the exact layer over the scanned length
     lay = doc["layer"]
     assert lay["volume_m3"] == pytest.approx(true_volume, rel=0.02)

@@ -311,5 +311,15 @@ def test_against_start_as_executed(sim, grid_dir):
     assert sch.verdict(ea, dict(eb, executed_nstd=ea["executed_nstd"] - 1e-3, meets_goal_executed=True))["result"] == "end"
     assert sch.verdict(ea, dict(eb, executed_nstd=0.0, meets_goal_executed=False))["result"] == "start"
     assert sch.verdict(ea, None)["result"] == "start"
+    # a least-concrete sweep compares concrete per metre, not nstd: less concrete wins even at a worse nstd
+    assert sch.compared_key(analysis.Goal(minimise="concrete_m3_per_m")) == "concrete_m3_per_m"
+    assert sch.compared_key(goal) == "executed_nstd"
+    cheap = dict(eb, executed_nstd=ea["executed_nstd"] + 0.1, meets_goal_executed=True,
+                 concrete_m3_per_m=0.9 * (ea["concrete_m3_per_m"] or 1.0))
+    start = dict(ea, concrete_m3_per_m=ea["concrete_m3_per_m"] or 1.0)
+    assert sch.verdict(start, cheap, "concrete_m3_per_m")["result"] == "end"
+    assert sch.verdict(start, cheap)["result"] == "start"
+    dear = dict(cheap, concrete_m3_per_m=1.1 * start["concrete_m3_per_m"], executed_nstd=0.0)
+    assert sch.verdict(start, dear, "concrete_m3_per_m")["result"] == "start"
     lim = v["start_limits"]
     assert lim["feasible"] == (bounds.violations(a["speed"])["speed"] <= 1.0) and lim["speed_mps"] == a["speed"]

@@ -15,17 +15,19 @@ from shotsim import Simulator, Trajectory
 from shotsim.objective import objective_sizes
 from shotsim.section_objective import (TargetSpec, exact_target_metrics, run_objective, soft_plus, target_terms)
 
-TS = TargetSpec(eps_cm=0.5, w_deficit=6.0, w_below=1.0)
+TS = TargetSpec(eps_cm=0.5, w_deficit=6.0, w_below=1.0, share_eps_cm=0.3, w_share=50.0, share_tol=0.01)
+TS_JUDGED = TargetSpec(eps_cm=0.5, w_deficit=0.0, share_eps_cm=0.3, w_share=50.0, share_tol=0.01)  # sweep's form
 
 
-def _twin(h, t, a, s: TargetSpec):
-    """target_terms in float64 NumPy (softplus = logaddexp(0, x))."""
-    eps = s.eps_cm / 100
-    sp = lambda x: eps * np.logaddexp(0.0, x / eps)
+def _twin(h, t, a, s: TargetSpec, cap: float = 1.0):
+    """target_terms in float64 NumPy (softplus = logaddexp(0, x)), share cap `cap`."""
+    eps, es = s.eps_cm / 100, s.share_eps_cm / 100
+    sp = lambda x, e: e * np.logaddexp(0.0, x / e)
     d = h - t
-    ex, de = (a * sp(d)).sum(), (a * sp(-d)).sum()
-    below = (a / (1 + np.exp(d / eps))).sum() / a.sum()
-    return (ex + s.w_deficit * de) / a.sum() / (s.scale_cm / 100) + s.w_below * below, ex, de, below
+    ex, de = (a * sp(d, eps)).sum(), (a * sp(-d, eps)).sum()
+    below = (a / (1 + np.exp(d / es))).sum() / a.sum()
+    J = (ex + s.w_deficit * de) / a.sum() / (s.scale_cm / 100) + s.w_below * below + s.w_share * sp(below - cap, s.share_tol)
+    return J, ex, de, below
 
 
 def test_target_terms_match_float64_twin_and_finite_differences():
@@ -34,18 +36,25 @@ def test_target_terms_match_float64_twin_and_finite_differences():
     t = rng.uniform(0.05, 0.15, n)
     h = t + rng.normal(0, 0.02, n)
     a = rng.uniform(0.0, 1e-3, n) * (rng.uniform(size=n) > 0.1)
-    J, ex, de, below = _twin(h, t, a, TS)
-    with jax.enable_x64(True):
-        aux = target_terms(jnp.asarray(h), jnp.asarray(t), jnp.asarray(a), TS)
-        for k, v in (("objective", J), ("excess_m3", ex), ("deficit_m3", de), ("below", below)):
-            assert float(aux[k]) == pytest.approx(v, rel=1e-12), k
-        g = np.asarray(jax.grad(lambda x: target_terms(x, jnp.asarray(t), jnp.asarray(a), TS)["objective"])(jnp.asarray(h)))
-    step = 1e-7
-    for i in rng.choice(n, 12, replace=False):
-        e = np.zeros(n)
-        e[i] = step
-        fd = (_twin(h + e, t, a, TS)[0] - _twin(h - e, t, a, TS)[0]) / (2 * step)
-        assert g[i] == pytest.approx(fd, rel=1e-5, abs=1e-9)
+    below0 = _twin(h, t, a, TS)[3]
+    # the volume form (cap 1: no share penalty) and the judged form (w_deficit 0, the share's hinge active)
+    for spec, cap in ((TS, 1.0), (TS_JUDGED, below0 - 0.02), (TS_JUDGED, below0 + 0.005)):
+        J, ex, de, below = _twin(h, t, a, spec, cap)
+        with jax.enable_x64(True):
+            aux = target_terms(jnp.asarray(h), jnp.asarray(t), jnp.asarray(a), spec, jnp.float64(cap))
+            for k, v in (("objective", J), ("excess_m3", ex), ("deficit_m3", de), ("below", below)):
+                assert float(aux[k]) == pytest.approx(v, rel=1e-12), k
+            g = np.asarray(jax.grad(lambda x: target_terms(x, jnp.asarray(t), jnp.asarray(a), spec,
+                                                           jnp.float64(cap))["objective"])(jnp.asarray(h)))
+        step = 1e-5        # 0.01 mm: truncation (step / 3 mm)^2 and rounding (J / step) both about 1e-5 relative
+        for i in rng.choice(n, 12, replace=False):
+            e = np.zeros(n)
+            e[i] = step
+            fd = (_twin(h + e, t, a, spec, cap)[0] - _twin(h - e, t, a, spec, cap)[0]) / (2 * step)
+            assert g[i] == pytest.approx(fd, rel=1e-4, abs=1e-9)
+        if spec is TS_JUDGED and cap < below0:          # the hinge is what moves J: the share's penalty is on
+            assert float(aux["share_penalty"]) > 0.5 * spec.w_share * 0.02
+    J = _twin(h, t, a, TS)[0]
     # the float32 objective agrees with the twin, and its gradient is finite far from the target
     aux32 = target_terms(jnp.asarray(h, jnp.float32), jnp.asarray(t, jnp.float32), jnp.asarray(a, jnp.float32), TS)
     assert float(aux32["objective"]) == pytest.approx(J, rel=1e-4)
@@ -84,7 +93,8 @@ def _f64(tree):
 
 def test_run_objective_gradient_matches_central_differences_float64(small_sim):
     """d J / d (knots, off factors, increments) of a run of 3 straight sections against float64 central differences
-    (steps h and 2h, relative 1e-7: kinks where a step passes a polygon vertex); most are well conditioned."""
+    (steps h and 2h, relative 1e-7: kinks where a step passes a polygon vertex); most are well conditioned. J is
+    the sweep's form: the excess volume plus the hinge on the smooth share below target (active here)."""
     from sweeps.section_schedule import SectionsOptions, run_targets, section_trajectories
 
     sim = small_sim
@@ -105,7 +115,9 @@ def test_run_objective_gradient_matches_central_differences_float64(small_sim):
 
         def J(x):
             k, ff, ii = x[:9].reshape(3, 3), x[9:12], x[12:]
-            return run_objective(dev, arr, jnp.float64(0.25), k, ff, ii, tgt, w, spec, TS)[0]
+            # the sweep's judged form: excess + the share's hinge, active (cap 0: every smooth share is above it)
+            return run_objective(dev, arr, jnp.float64(0.25), k, ff, ii, tgt, w, spec, TS_JUDGED,
+                                 share_max=jnp.float64(0.0))[0]
 
         x0 = np.concatenate([knots.ravel(), f, inc])
         g = np.asarray(jax.jit(jax.grad(J))(jnp.asarray(x0)))
@@ -145,6 +157,7 @@ def test_study_end_to_end_on_a_small_tunnel(small_sim):
     assert u["speed_mps"] in (0.3, 0.45) and len(r["uniform"]) == 2
     assert s["below_share"] <= u["below_share"] + 1e-12
     assert np.array(s["knots"]).shape == (5, 4) and len(s["y0_m"]) == 5
+    assert 0.0 < s["adam"]["share_cap"] < 1.0          # the start's smooth share below target caps the objective's
     lo, hi = np.array(s["knot_box"]["lo"]), np.array(s["knot_box"]["hi"])
     assert np.all(np.array(s["knots"]) <= hi * (1 + 1e-9))
     tg = r["_targets"]
