@@ -61,13 +61,16 @@ def test_concrete_per_metre_and_gradient_float64(sim, plan):
     """At two random points: the objective's concrete per metre is the float64 flow integral of the steps over
     the increment; central differences with steps h and 2h (relative 1e-7) of J in speed, radius, frequency,
     z_start and the increment agree with the gradient within 1e-3 where well conditioned (most must be), in
-    float64; the rules are active (penalty > 0) at one point so their gradients are checked too."""
+    float64; the rules are active (penalty > 0) at one point (the pump's gaps on) so their gradients are checked
+    too; the other meets them (the pump never stops: the concrete alone moves with every parameter)."""
     rng = np.random.default_rng(5)
     base = dict(speed=0.45, radius=0.3, frequency=4.0, z_start=0.5, dt=0.5, points_per_circle=8)
     points = []
     for k in range(2):
         d = dict(base, speed=(0.3 if k == 0 else 0.6) + 0.05 * rng.uniform(-1, 1),
                  radius=0.3 + 0.05 * rng.uniform(-1, 1), frequency=4.0 + rng.uniform(-1, 1))
+        if k == 0:          # the thick point meets the rules: J is the concrete alone, which a path ending in a
+            d["duty"] = 1.0  # pump gap does not change; a pump that never stops makes it move with every parameter
         points.append((Trajectory(path="straight-circles", **d), float(rng.uniform(0.35, 0.6))))
     spec_goal = ObjectiveSpec.of(BANE_NOR)
     with jax.enable_x64(True):

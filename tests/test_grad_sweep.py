@@ -4,6 +4,7 @@ schema, equal to Simulator.run), the side dataset, resume, no recompilation for 
 Fast: a 2 m tunnel with 40 cm² faces, straight-circles with dt = 1 s, 2-3 starts of 2-3 adam steps."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 
@@ -110,6 +111,24 @@ def test_lining_objective_sweep(sim, tmp_path):
     with pytest.raises(grad.GradError, match="needs the increment in the box"):
         grad.run_grad(sim, _cfg(objective="lining").__class__(**{**_cfg().__dict__, "objective_kind": "lining"}),
                       starts[:, :4], str(tmp_path / "bad"))
+
+
+def test_final_rows_keep_the_optimised_increment_for_least_concrete(sim):
+    """The end points' final rows (grad.final_batches): a least-concrete goal evaluates each end point at its OWN
+    optimised increment (a fixed setup each: the concrete per metre it was optimised for); the nstd goal puts
+    all end points on one setup whose grid holds the optimised increments, for the chooser."""
+    from shotsim import Trajectory
+    from shotsim.goal import CONCRETE, Goal, parse_rules
+    from sweeps import grad
+
+    ends = {"a": Trajectory(speed=0.3, radius=0.2), "b": Trajectory(speed=0.4, radius=0.3)}
+    done = {0: {"run_id": "a", "end_increment": 0.37}, 1: {"run_id": "b", "end_increment": 0.52}}
+    least = dataclasses.replace(_cfg(objective="lining"), goal=Goal(rules=parse_rules("mean>=2cm"), minimise=CONCRETE))
+    batches = grad.final_batches(sim, least, dict(ends), ends, done)
+    assert [(ids, s.fixed, s.increments) for _, ids, s in batches] == [(["a"], True, (0.37,)), (["b"], True, (0.52,))]
+    one = grad.final_batches(sim, _cfg(objective="lining"), dict(ends), ends, done)
+    assert len(one) == 1 and one[0][1] == ["a", "b"] and not one[0][2].fixed
+    assert {0.37, 0.52} <= set(one[0][2].increments) and len(one[0][2].increments) > 2
 
 
 def test_no_recompile_for_new_values_and_box_reparametrisation(sim):
