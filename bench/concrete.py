@@ -6,8 +6,9 @@
   (c) a least-concrete end point (a `sweep grad|schedule --objective concrete` dataset, its best passing row).
 
 The layer of a constant-speed set scales as 1 / speed (the deposit is linear in the volume sprayed per metre of
-path), so a row meets the requirement at speed v / k with k = max over its rules of bound / value, and pumps k
-times its concrete per metre. Every scaled winner is re-simulated at v / k with the row's increment and checked
+path), so a row meets the requirement at speed v / k with k = max over its rules of bound / value
+(sweeps.grad.speed_scale, which also starts a least-concrete schedule), and pumps k times its concrete per
+metre. Every scaled winner is re-simulated at v / k with the row's increment and checked
 (its exact lining mean and minimum, shotsim.lining; k raised by 1 % until it passes). Prints one line per case
 and the saving of (c) against (a).
 
@@ -20,18 +21,6 @@ import _common  # noqa: F401  (runtime settings before jax)
 import argparse
 import dataclasses
 import json
-
-
-def scale_needed(row: dict, goal) -> float:
-    """k >= 1 (or < 1: slack) with which the row's lining meets goal's >= thickness rules (mean, min)."""
-    k = 0.0
-    for r in goal.rules:
-        col = {"mean_cm": "lining_mean_cm", "min_cm": "lining_min_cm"}.get(r.metric)
-        if col is None or r.op != ">=":
-            raise SystemExit(f"bench/concrete.py scales for mean and min >= rules only, not {r.describe()}")
-        v = row.get(col)
-        k = max(k, r.value / v if v and v > 0 else float("inf"))
-    return k
 
 
 def check_scaled(sim, row: dict, k: float, goal, tries: int = 20) -> dict:
@@ -67,15 +56,20 @@ def cases(sim, table, req) -> dict:
     from results import analysis
     from shotsim import Goal
 
+    from sweeps.grad import speed_scale
+
     judged = dataclasses.replace(req, rules=tuple(dataclasses.replace(r, judged="part") for r in req.rules))
     rows = table.to_pylist()
     best = analysis.select(table, Goal())                       # (a): the report's goal, least lining nstd
-    ks = np.array([scale_needed(r, judged) for r in rows])
+    ks = speed_scale(table, judged)
+    if ks is None:
+        raise SystemExit(f"bench/concrete.py scales for mean and min >= rules only, not {req.describe()}")
+    k_best = float(ks[[r["run_id"] for r in rows].index(best["run_id"])])
     conc = np.array([r["concrete_m3_per_m"] for r in rows], np.float64)
     scaled = np.where(np.isfinite(ks), np.maximum(ks, 1.0) * conc, np.inf)
     out = {"require": req.describe(), "rows": len(rows), "passing_as_they_are": int(np.sum(ks <= 1.0)),
            "meetable_by_speed": int(np.sum(np.isfinite(ks)))}
-    for key, row, k in (("a", best, scale_needed(best, judged)),
+    for key, row, k in (("a", best, k_best),
                         ("b", rows[int(np.argmin(scaled))], float(np.min(ks[np.argmin(scaled)])))):
         if not np.isfinite(k):
             out[key] = {"run_id": row["run_id"], "k": float("inf"), "lining_min_cm": row.get("lining_min_cm"),

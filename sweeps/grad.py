@@ -34,7 +34,7 @@ from results import analysis
 from results import dataset as reader
 from shotsim import Trajectory
 from shotsim.errors import InputError
-from shotsim.goal import Goal
+from shotsim.goal import CONCRETE, Goal
 from shotsim.objective import ObjectiveSpec, phase_nstd
 from sweeps import dataset, engine
 from sweeps import lining as lining_mod
@@ -172,7 +172,9 @@ def random_starts(box, n: int, seed: int = 0) -> np.ndarray:
 
 
 def starts_from_grid(grid_dir: str, path: str, n: int, goal: Goal, box, objective_kind: str = "lining"):
-    """The best n rows of a grid dataset of the same path type: rows meeting the goal's rules (selection_goal:
+    """The best n rows of a grid dataset of the same path type. A least-concrete goal with the speed in the box:
+    the rows of least concrete per metre once slowed (or sped up) to meet its mean and min rules
+    (`least_concrete_starts`, each at its scaled speed). Otherwise rows meeting the goal's rules (selection_goal:
     of the lining or the section) by nstd first, then the rest by the objective's penalties (the mean's
     relative miss of the goal's target, the coverage's shortfall; without a mean target, Goal.miss). The increment of a start is its row's
     `increment_m`. Returns ((n, d) start points in the box, fixed: {name: value} of the best row's other
@@ -196,6 +198,10 @@ def starts_from_grid(grid_dir: str, path: str, n: int, goal: Goal, box, objectiv
         raise GradError(f"--from {grid_dir}: not a compatible sweep dataset ({e})") from None
     if table.num_rows == 0:
         raise GradError(f"--from {grid_dir}: the dataset has no {path} rows")
+    scaled = (least_concrete_starts(table, goal, n) if goal.minimise == CONCRETE and "speed" in names
+              and "concrete_m3_per_m" in table.column_names else None)
+    if scaled is not None:
+        return _starts(scaled, names, cols, box)
     good = analysis.candidates(table, goal).to_pylist()
     ok = analysis.meets(table, goal) | ~np.isfinite(analysis.values(table, nstd_c))
     rest = [r for r, skip in zip(table.to_pylist(), ok) if not skip]
@@ -204,7 +210,11 @@ def starts_from_grid(grid_dir: str, path: str, n: int, goal: Goal, box, objectiv
     elif rest:                                    # other rules (a least-concrete goal's): by the total miss
         miss = goal.miss(analysis.metric_getter(pa.Table.from_pylist(rest), goal)) + np.zeros(len(rest))
         rest = [rest[i] for i in np.argsort(np.nan_to_num(miss, nan=np.inf), kind="stable")]
-    good = (good + rest)[:n]
+    return _starts((good + rest)[:n], names, cols, box)
+
+
+def _starts(good: list, names, cols, box):
+    """(start points (n, d) of rows `good` clipped into the box, the best row's other parameters)."""
     pts = np.array([[r[k] for k in cols] for r in good], np.float64)
     lo = np.array([b[1] for b in box])
     hi = np.array([b[2] for b in box])
@@ -212,6 +222,42 @@ def starts_from_grid(grid_dir: str, path: str, n: int, goal: Goal, box, objectiv
     fixed = {f.name: good[0][f.name] for f in dataclasses.fields(Trajectory)       # rows written before a
              if f.name not in skip and f.name in good[0]}                            # field: its default
     return np.clip(pts, lo + EDGE * (hi - lo), hi - EDGE * (hi - lo)), fixed
+
+
+SCALABLE = ("mean_cm", "min_cm")       # thickness rules a constant-speed layer meets by its speed (~ 1 / speed)
+
+
+def speed_scale(table: pa.Table, goal: Goal):
+    """(n,) k of each row: the layer of a constant-speed set scales as 1 / speed (the deposit is linear in the
+    volume sprayed per metre of path), so the row meets goal's `>=` mean and min rules (read for goal.part, per
+    part) at speed / k, k = max over those rules of bound / value (< 1: slack, a faster speed meets them; inf
+    where a value is 0). None when the goal has no rule or another kind of rule (nothing to scale by)."""
+    rules = goal.rules
+    if not rules or any(r.metric not in SCALABLE or r.op != ">=" for r in rules):
+        return None
+    part = dataclasses.replace(goal, rules=tuple(dataclasses.replace(r, judged="part") for r in rules))
+    get = analysis.metric_getter(table, part)
+    k = np.zeros(table.num_rows)
+    for r in rules:
+        v = np.asarray(get(r.metric), np.float64)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            k = np.maximum(k, np.where(v > 0, r.value / v, np.inf))
+    return np.where(np.isfinite(k), k, np.inf)
+
+
+def least_concrete_starts(table: pa.Table, goal: Goal, n: int):
+    """The n rows of least concrete per metre once scaled in speed to meet goal's rules (`speed_scale`: k x
+    concrete_m3_per_m), each with its speed set to speed / k: [row dicts], or None when the rules cannot be met
+    by scaling (then the rows are ranked as for any goal)."""
+    k = speed_scale(table, goal)
+    if k is None or not np.isfinite(k).any():
+        return None
+    cost = k * np.asarray(analysis.values(table, "concrete_m3_per_m"), np.float64)
+    order = [i for i in np.argsort(np.nan_to_num(cost, nan=np.inf), kind="stable") if np.isfinite(cost[i])][:n]
+    if not order:                      # no row with concrete columns (a dataset before format 3)
+        return None
+    rows = table.to_pylist()
+    return [dict(rows[i], speed=float(rows[i]["speed"]) / float(k[i])) for i in order]
 
 
 def parse_fixed(items) -> dict:

@@ -73,10 +73,10 @@ class SectionsOptions:
     w_deficit: float = _f(0.0, "weight of the volume missing below target against the excess (0: judged by "
                           "the share below target only)")
     w_below: float = _f(0.0, "weight of the smooth share below target")
-    w_share: float = _f(1000.0, "weight of the hinge on the smooth share below target above the best uniform "
+    w_share: float = _f(5000.0, "weight of the hinge on the smooth share below target above the best uniform "
                         "plan's (what the schedule is judged by)")
     share_eps_cm: float = _f(0.2, "softness of the below-target step in the smooth share, cm")
-    share_tol: float = _f(0.002, "softness of the share's hinge (a share)")
+    share_tol: float = _f(0.0005, "softness of the share's hinge (a share)")
     eps_cm: float = _f(1.0, "softness of the objective's volume hinges, cm")
 
     def speeds(self) -> np.ndarray:

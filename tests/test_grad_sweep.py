@@ -170,6 +170,11 @@ def test_fixed_parameters_leave_the_box():
         grad.drop_fixed(box, {"speed": 0.2}, {"speed": (0.1, 0.3)})
 
 
+def analysis_load(d):
+    from results import analysis
+    return analysis.load(str(d))
+
+
 def test_starts_from_grid_and_bad_dirs(tmp_path):
     from shotsim import Trajectory
     from shotsim.goal import Goal
@@ -207,6 +212,18 @@ def test_starts_from_grid_and_bad_dirs(tmp_path):
     from shotsim.goal import CONCRETE
     P4, _ = grad.starts_from_grid(str(d), "straight-circles", 2, Goal.parse("mean>=5.5cm", minimise=CONCRETE), box)
     assert P4[:, 0].tolist() == pytest.approx([0.3, 0.4], abs=0.01)
+    # with the concrete columns: the least concrete once each row is slowed to meet the rules (k = max over the
+    # mean and min rules of bound / value; the layer goes as 1 / speed), each start at its scaled speed
+    d2 = tmp_path / "grid_concrete"
+    (d2 / "metrics").mkdir(parents=True)
+    m["concrete_m3_per_m"] = np.array([1.0, 1.2, 0.8])
+    dataset.write_batch(str(d2), trajs, ["a", "b", "c"], m, np.array([1, 2, 3]), provenance={"batch_wall_s": 0.0})
+    least = Goal.parse("mean>=5.5cm,min>=3.3cm", minimise=CONCRETE)
+    k = np.array([max(5.5 / mu, 3.3 / 3.0) for mu in (6.0, 5.1, 4.2)])
+    np.testing.assert_allclose(grad.speed_scale(analysis_load(d2), grad.selection_goal(least)), k, rtol=1e-12)
+    P5, _ = grad.starts_from_grid(str(d2), "straight-circles", 2, least, box)
+    assert P5[:, 0].tolist() == pytest.approx([0.5 / k[2], 0.3 / k[0]], rel=1e-9)    # c (1.048 m3/m), a (1.1)
+    assert grad.speed_scale(analysis_load(d2), Goal.parse("coverage>=0.9", minimise=CONCRETE)) is None
     with pytest.raises(grad.GradError, match="no zigzag rows"):
         grad.starts_from_grid(str(d), "zigzag", 2, goal, grad.make_box("zigzag"))
     with pytest.raises(grad.GradError, match="no sweep dataset"):
