@@ -30,6 +30,7 @@ from typing import NamedTuple
 import numpy as np
 
 from shotsim.errors import InputError
+from shotsim.goal import judged_wall
 
 TARGET_MARGIN_M = 0.003
 TARGET_STEP_M = 0.005
@@ -214,9 +215,10 @@ def touchup(sim, measured_m, goal, params, *, mask=None, flow_lps: float = 4.0) 
     missing_over_rebound_m3 (the missing volume over 1 - R of each face: plus its predicted rebound),
     missing_with_rebound_m3 (over the model's deposited share e (1 - R): the efficiency's loss too),
     in_place_m3}. TouchupError when the goal has no minimum, or when the predicted
-    layer still fails it at the highest target."""
+    layer still fails it at the highest target. mask: the faces judged (default: shotsim.goal.judged_wall, the
+    wall above the floor band, with a measured value)."""
     scene = sim.scene
-    wall = scene.face_centroids[:, 2] > scene.ground_z + 0.01
+    wall = judged_wall(scene.face_centroids[:, 2], scene.ground_z)      # the requirement's faces
     mask = wall & np.isfinite(measured_m) if mask is None else mask & np.isfinite(measured_m)
     lo_cm, mean_cm = min_rule_cm(goal)
     before = judge(scene, measured_m, goal, mask)
