@@ -3,7 +3,7 @@
   (a) the lining-nstd best row (the report's goal), scaled in speed until it meets the requirement;
   (b) the least-concrete row of the same sweep, each row scaled in speed likewise (rows that already pass are
       taken as they are);
-  (c) a least-concrete end point (a `sweep grad|schedule --objective concrete` dataset, its best passing row).
+  (c) a least-concrete end point (a `sweep grad|schedule --objective concrete` dataset), scaled in speed like (a).
 
 The layer of a constant-speed set scales as 1 / speed (the deposit is linear in the volume sprayed per metre of
 path), so a row meets the requirement at speed v / k with k = max over its rules of bound / value
@@ -21,6 +21,8 @@ import _common  # noqa: F401  (runtime settings before jax)
 import argparse
 import dataclasses
 import json
+
+import numpy as np
 
 
 def check_scaled(sim, row: dict, k: float, goal, tries: int = 20) -> dict:
@@ -80,14 +82,17 @@ def cases(sim, table, req) -> dict:
 
 
 def end_points(sim, ends_dir: str, req) -> dict:
-    """(c): every end point of a gradient sweep (DIR/grad: its optimised parameters and increment) re-simulated
-    at its OWN end increment (the dataset's rows carry the lining chooser's increment instead), as optimised
-    (k = 1); the least concrete of those that meet req, with `all` (each end point's result)."""
+    """(c): every end point of a gradient or schedule sweep (DIR/grad: its optimised parameters, knots and
+    increment) re-simulated at its OWN end increment, scaled in speed like (a) until it meets req (k from its
+    row's lining columns, sweeps.grad.speed_scale; the knots are relative, so every speed scales alike); the
+    least concrete of those that meet req, with `all` (each end point's result)."""
     import glob
 
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
     from results import analysis
+    from sweeps.grad import speed_scale
 
     judged = dataclasses.replace(req, rules=tuple(dataclasses.replace(r, judged="part") for r in req.rules))
     rows = {r["run_id"]: r for r in analysis.load(ends_dir).to_pylist()}
@@ -95,9 +100,11 @@ def end_points(sim, ends_dir: str, req) -> dict:
     for f in sorted(glob.glob(f"{ends_dir}/grad/*.parquet")):
         for g in pq.read_table(f).to_pylist():
             row = dict(rows[g["run_id"]], increment_m=g["end_increment"])
-            r = check_scaled(sim, row, 1.0, judged, tries=1)          # as optimised
+            k = float(speed_scale(pa.Table.from_pylist([row]), judged)[0])
+            r = (check_scaled(sim, row, max(k, 1.0), judged) if np.isfinite(k) else
+                 {"run_id": row["run_id"], "k": k, "why": "no speed meets it (a bare judged face)"})
             r.update(z_start=row["z_start"], radius=row["radius"], frequency=row["frequency"],
-                     objective_final=g["objective_final"])
+                     speed_knots=row.get("speed_knots"), objective_final=g["objective_final"])
             res.append(r)
     ok = [r for r in res if r.get("concrete_m3_per_m")]
     best = min(ok, key=lambda r: r["concrete_m3_per_m"]) if ok else {"run_id": "-", "why": "no end point meets it"}

@@ -247,8 +247,9 @@ def speed_scale(table: pa.Table, goal: Goal):
 
 def least_concrete_starts(table: pa.Table, goal: Goal, n: int):
     """The n rows of least concrete per metre once scaled in speed to meet goal's rules (`speed_scale`: k x
-    concrete_m3_per_m), each with its speed set to speed / k: [row dicts], or None when the rules cannot be met
-    by scaling (then the rows are ranked as for any goal)."""
+    concrete_m3_per_m), each with its speed set to speed / k, speed_scale k and concrete_m3_per_m k times the
+    row's: [row dicts], or None when the rules cannot be met by scaling (then the rows are ranked as for any
+    goal)."""
     k = speed_scale(table, goal)
     if k is None or not np.isfinite(k).any():
         return None
@@ -257,7 +258,8 @@ def least_concrete_starts(table: pa.Table, goal: Goal, n: int):
     if not order:                      # no row with concrete columns (a dataset before format 3)
         return None
     rows = table.to_pylist()
-    return [dict(rows[i], speed=float(rows[i]["speed"]) / float(k[i])) for i in order]
+    return [dict(rows[i], speed=float(rows[i]["speed"]) / float(k[i]), speed_scale=float(k[i]),
+                 concrete_m3_per_m=float(cost[i])) for i in order]
 
 
 def parse_fixed(items) -> dict:

@@ -44,6 +44,7 @@ import typing
 import numpy as np
 
 from shotsim import Trajectory
+from shotsim.goal import CONCRETE
 from shotsim.params import MAX_KNOTS
 from sweeps import grad
 
@@ -382,7 +383,8 @@ def _robot_limits(sim, ref, ov: dict, user: dict, say):
 def schedule_setup(sim, from_dir: str, goal, options: ScheduleOptions, say=None) -> tuple:
     """The ScheduleConfig of a schedule sweep from the best rows of the dataset from_dir on sim (a Simulator of
     that dataset's scene) for goal (shotsim.goal.Goal): (cfg, starts (n, d), the dataset's best row for the goal
-    (None when no row meets it), the robot's SpeedBounds or None). Bad settings: ScheduleError, GradError,
+    (None when no row meets it; for a least-concrete goal the first start, sweeps.grad.least_concrete_starts,
+    at its scaled speed), the robot's SpeedBounds or None). Bad settings: ScheduleError, GradError,
     ParamError (one line)."""
     from results import analysis
     from sweeps.lining import increment_box
@@ -403,6 +405,11 @@ def schedule_setup(sim, from_dir: str, goal, options: ScheduleOptions, say=None)
                             "no gaps to follow")
     inc = ov.get(grad.INCREMENT) or increment_box(sim.scene, base, {n: (a, b) for n, a, b in head})
     best = good.slice(0, 1).to_pylist()[0] if good.num_rows else None
+    if goal.minimise == CONCRETE and "concrete_m3_per_m" in rows.column_names:
+        # the start of a least-concrete sweep: the least concrete row once scaled in speed to meet the rules
+        scaled = grad.least_concrete_starts(analysis.filter_rows(rows, [("path", "==", path)]),
+                                            grad.selection_goal(goal), 1)
+        best = scaled[0] if scaled else best
     bounds = None
     if options.limits == "robot":
         ref = analysis.trajectory_of(best) if best and best["path"] == path else base
