@@ -207,7 +207,7 @@ def lining_plan(sim, increments=None, *, box=None, centre_m: float | None = None
     return LiningPlan(
         face_y=f32(y), splat_face=i32(sp), splat_node=i32(node), splat_w=f32(w), node_inv=f32(node_inv),
         win_face=i32(win), win_dy=f32(dy[win]), win_row=i32(np.floor(uw)), win_a=f32(uw - np.floor(uw)),
-        win_judged=f32(judged),         increments=f32(nominal), box_lo=f32(lo), box_hi=f32(hi), slot_nf=i32(slot_nf),
+        win_judged=f32(judged), increments=f32(nominal), box_lo=f32(lo), box_hi=f32(hi), slot_nf=i32(slot_nf),
         samp_face=tuple(i32(f) for f, _ in tables), samp_k=tuple(f32(k) for _, k in tables), centre_m=c,
         reach_m=reach, cell_m=g, edge_m=float(edge_m), s0=s0, y0=y0, n_s=n_s, n_y=n_y, groups=groups,
         group_faces=tuple(max(int(slot_nf[i]) for i in grp) for grp in groups))
