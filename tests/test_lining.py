@@ -405,7 +405,9 @@ def test_grouped_reads_equal_one_loop(default_sim, runs):
 def test_rule_metrics_against_a_float64_reference(default_sim, runs):
     """The lining's min_cm and p5_cm (shotsim.lining.rule_metrics, the rules' columns lining_min_cm,
     lining_p5_cm) equal the minimum and the weighted 5th percentile of the lining values and window weights
-    (float64, planner.layer_cells.weighted_percentile) within one histogram bin; the chooser carries them."""
+    on the judged faces (plan.win_judged: shotsim.goal.judged_wall; float64, planner.layer_cells
+    .weighted_percentile) within one histogram bin; the chooser carries them; the target metrics read the same
+    faces."""
     import jax.numpy as jnp
 
     from planner.layer_cells import weighted_percentile
@@ -415,13 +417,14 @@ def test_rule_metrics_against_a_float64_reference(default_sim, runs):
     incs = np.array([0.3, 0.4, 0.5])
     plan = lining_plan(default_sim, incs, centre_m=0.0, reach_m=REACH_M)
     H, w = (np.asarray(x, np.float64) for x in lining_values(plan, h))
+    w = w * np.asarray(plan.win_judged, np.float64)                  # the requirement's faces
     m = lining_metrics(plan, h)
     for i in range(len(incs)):
         on = w[i] > 0
         assert float(m["min_cm"][i]) == pytest.approx(100 * H[i][on].min(), abs=1e-4)
         ref = weighted_percentile(H[i][on], w[i][on], 5.0)
         assert abs(float(m["p5_cm"][i]) - 100 * ref) <= 100 * PCT_BIN_M, (i, float(m["p5_cm"][i]), 100 * ref)
-        assert float(m["min_cm"][i]) <= float(m["p5_cm"][i]) <= float(m["mean_cm"][i])
+        assert float(m["min_cm"][i]) <= float(m["p5_cm"][i]) <= 100 * np.average(H[i][on], weights=w[i][on])
     rng = np.random.default_rng(2)                           # the histogram against numpy on uniform weights
     x = rng.uniform(0.0, 0.2, (3, 4000)).astype(np.float32)
     np.testing.assert_allclose(np.asarray(binned_percentile(jnp.asarray(x), jnp.ones(4000), 5.0)),
