@@ -14,8 +14,14 @@ picture. Every writer is atomic (shotsim.atomic).
 - thickness.png: the unrolled wall coloured by the thickness (unmeasured faces grey), the reference region
   dashed, faces given as `outline` (thin or failing patches) outlined in red; beside it the histogram of the
   judged area by thickness, measured and interpolated stacked.
+
+`write_measure_dir(out_dir, measured, goal=...)` writes them all, with compliance.json and measure.json (the
+directory `shotsim measure` and the demo's loop write).
 """
 from __future__ import annotations
+
+import os
+import time
 
 import numpy as np
 
@@ -143,3 +149,54 @@ def render_thickness_png(path, vertices, faces, thickness_m, flag, axis_xz, *, j
 def _areas(vertices, faces) -> np.ndarray:
     tri = np.asarray(vertices, np.float64)[np.asarray(faces, np.int64)]
     return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+
+
+OUTPUT_FILES = ("thickness.npy", "thickness.parquet", "mesh.ply", "thickness.png", "measure.json")
+
+
+def write_measure_dir(out_dir: str, m, *, goal=None, min_cm: float | None = None, method: str = "cylinder",
+                      measure_s: float = 0.0, t0: float | None = None) -> dict:
+    """Write a planner.measure.Measured `m` into out_dir (created): OUTPUT_FILES, and compliance.json when a
+    shotsim.goal.Goal is given (planner.compliance.judge_measured; its failing patches outlined in the picture,
+    `failing` in the Parquet). min_cm: also outline the faces thinner than this (cm). measure.json is written
+    last (a directory with it is complete). measure_s: the measurement's own time (s), t0: its start
+    (time.perf_counter; total_s counts from it). Returns measure.json's dict."""
+    from planner.compliance import compliance_summary, judge_measured
+    from planner.layer_cells import cell_layer
+    from planner.mesh_io import save_mesh
+    from results.export import write_json, write_npy
+
+    t0 = time.perf_counter() if t0 is None else t0
+    os.makedirs(out_dir, exist_ok=True)
+    stale = os.path.join(out_dir, "measure.json")
+    if os.path.exists(stale):
+        os.unlink(stale)
+    lay = m.layer
+    comp, extra = judge_measured(goal, m) if goal is not None else (None, {})
+    files = list(OUTPUT_FILES[:-1]) + (["compliance.json"] if comp is not None else []) + [OUTPUT_FILES[-1]]
+    write_npy(os.path.join(out_dir, "thickness.npy"), lay.thickness_m.astype(np.float32))
+    cells = cell_layer(lay.thickness_m, m.areas, m.chart, mask=m.judged)
+    if comp is not None:
+        extra["failing"] = comp["outline"]
+    write_thickness_parquet(os.path.join(out_dir, "thickness.parquet"), m, cells, extra=extra)
+    save_mesh(m.mesh, os.path.join(out_dir, "mesh.ply"))
+    outline, label = None, ""
+    if min_cm is not None:
+        outline = np.isfinite(lay.thickness_m) & (lay.thickness_m * 100 < min_cm) & m.judged
+        label = f"below {min_cm:g} cm"
+    if comp is not None and comp["outline"].any():
+        outline = comp["outline"] if outline is None else outline | comp["outline"]
+        label = "failing patches" + (f", {label}" if label else "")
+    render_thickness_png(os.path.join(out_dir, "thickness.png"), m.mesh.vertices, m.mesh.faces, lay.thickness_m,
+                         lay.flag, m.report["axis_xz_m"], judged=m.judged, reference=m.reference, outline=outline,
+                         outline_label=label, title=f"layer: {m.report['after']} - {m.report['before']} ({method})")
+    if comp is not None:
+        comp.pop("outline")
+        write_json(os.path.join(out_dir, "compliance.json"), comp)
+    ok = lay.flag == 0
+    doc = dict(m.report, min_cm_outline=min_cm, compliance=None if comp is None else compliance_summary(comp),
+               sigma_mm_median=float(np.median(lay.sigma_m[ok]) * 1e3) if ok.any() else None,
+               n_points_median=float(np.median(lay.n_points[ok])) if ok.any() else None,
+               files=files, measure_s=measure_s, total_s=time.perf_counter() - t0)
+    write_json(os.path.join(out_dir, "measure.json"), doc)
+    return doc

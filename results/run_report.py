@@ -5,11 +5,12 @@ schedule, and the run's planned and executed layer side by side; then, when the 
 
 `answer_section(summary) -> (title, html)` goes first on the page (results.report.build_report's `lead`).
 summary: the demo's summary.json dict (results.executable.run_summary plus its `schedule` block and, optionally,
-`loop`, `ledger`).
+`loop`, `ledger`). The loop's part: its stages, the per-m² errors between the layers, the spray parameters
+(default, stand-in, fitted) and the concrete ledger of both passes (results.report.ledger_html).
 """
 from __future__ import annotations
 
-from results.report import _num, esc
+from results.report import _num, esc, ledger_html
 
 ANSWER_TITLE = "The answer: what the robot runs"
 _SIDE_ROWS = (("lining mean cm", "lining", "mean_cm", 2), ("lining nstd", "lining", "nstd", 3),
@@ -76,4 +77,34 @@ def answer_section(summary: dict) -> tuple[str, str]:
         if loop.get("stand_in"):
             out.append(f"<p class=\"note\">{esc(loop['stand_in'])}</p>")
         out.append(loop_table(loop["stages"]))
+        if loop.get("errors"):
+            out.append(errors_line(loop["errors"]))
+        if loop.get("params"):
+            out.append(params_table(loop["params"]))
+        if loop.get("ledger"):
+            out.append("<h3>The concrete ledger of both passes</h3>" + ledger_html(loop["ledger"]))
     return ANSWER_TITLE, "\n".join(out)
+
+
+_ERRORS = (("measured_vs_tunnel", "measured against the tunnel's layer"),
+           ("default_vs_measured", "default model against the measured layer"),
+           ("calibrated_vs_measured", "fitted model against the measured layer"))
+
+
+def errors_line(errors: dict) -> str:
+    """The loop's per-m² errors (sweeps.calibrate.cell_errors records: p95 and mean in mm) as one note."""
+    parts = [f"{label}: p95 {_num((errors.get(k) or {}).get('p95_mm'), 1)} mm, mean "
+             f"{_num((errors.get(k) or {}).get('mean_mm'), 1)} mm" for k, label in _ERRORS if k in errors]
+    return f"<p class=\"note\">Per m² of the judged band: {esc('; '.join(parts))}.</p>"
+
+
+def params_table(params: dict) -> str:
+    """The spray parameters: the defaults, the stand-in's and the fitted ones (with their standard errors; held
+    ones marked), one row each."""
+    fitted, se, held = params.get("fitted") or {}, params.get("se") or {}, params.get("held") or {}
+    rows = "".join(f"<tr><td>{esc(k)}</td><td>{_num((params.get('default') or {}).get(k), 3)}</td>"
+                   f"<td>{_num((params.get('stand_in') or {}).get(k), 3)}</td><td>{_num(v, 3)}"
+                   + (f" ± {_num(se[k], 3)}" if k in se else " (held)" if k in held else "") + "</td></tr>"
+                   for k, v in fitted.items())
+    return ("<table><tr><th>spray parameter</th><th>default</th><th>stand-in tunnel</th><th>fitted</th></tr>"
+            f"{rows}</table>")

@@ -13,13 +13,9 @@ report with the loss trace) last.
 """
 from __future__ import annotations
 
-import os
-
 from shotsim_cli import output
 from shotsim_cli.args import check_out_dir, positive_int
 from shotsim_cli.model_flags import add_model_argument, model_from_args
-
-OUTPUT_FILES = ("model.json", "calibration.json")
 
 
 def add_arguments(p) -> None:
@@ -58,40 +54,17 @@ def _mm(e: dict) -> str:
 
 
 def run(args) -> int:
-    import time
-
-    from results.export import write_json
-    from shotsim import Simulator
-    from shotsim.model_file import model_document
-    from sweeps import calibrate as cal
+    from sweeps.calibrate import calibrate_dir
 
     model, prior = model_from_args(args)
     check_out_dir(args.out)
-    say = output.say_for(args)
-    t0 = time.perf_counter()
-    rs = cal.run_steps(args.run, say=say)
-    meas = cal.read_measured(args.measured, rs.scene)
-    sim = Simulator(rs.scene, cal.calibration_model(model), params=prior)
-    fit = cal.fit_params(sim, rs.steps, meas, prior=prior, method=args.method)
-    h_fit, h_prior = (cal.predict_layer(sim, rs.steps, p) for p in (fit.params, prior))
-    fit_doc = {k: getattr(fit, k) for k in ("values", "free", "se", "corr", "held", "chi2_reduced", "iterations",
-                                            "n_faces")}
-    doc = {"measured": os.path.abspath(args.measured), "run": os.path.abspath(args.run), "log": rs.log,
-           "fit": fit_doc,
-           "in_sample": {"fitted": cal.cell_errors(rs.scene, h_fit, meas.thickness_m, meas.mask),
-                         "prior": cal.cell_errors(rs.scene, h_prior, meas.thickness_m, meas.mask)},
-           "validation": None if args.no_validate else cal.holdout(sim, rs.steps, meas, prior=prior,
-                                                                   n_folds=max(args.folds, 2), method=args.method)}
-    doc["calibrate_s"] = time.perf_counter() - t0
-    os.makedirs(args.out, exist_ok=True)
-    write_json(os.path.join(args.out, "model.json"), model_document(cal.fitted_model(model, fit.params), fit.params,
-                                                                    calibration=doc))
-    write_json(os.path.join(args.out, "calibration.json"), dict(doc, loss_trace=fit.loss_trace))
+    doc = calibrate_dir(args.run, args.measured, args.out, model=model, prior=prior, method=args.method,
+                        folds=None if args.no_validate else args.folds, say=output.say_for(args)).doc
     if args.json:
         output.emit_json(doc)
         return 0
     lines = _lines(doc)
     print(lines[0] if args.quiet else "\n".join(lines))
     if not args.quiet:
-        print(f"outputs  {args.out}: {', '.join(OUTPUT_FILES)} ({doc['calibrate_s']:.1f} s)")
+        print(f"outputs  {args.out}: model.json, calibration.json ({doc['calibrate_s']:.1f} s)")
     return 0

@@ -22,7 +22,11 @@
             plan's corner zones (and the pump's stroke signal with pump sync)
 6. predict  the planned run (simulate --sections) and the deposit re-simulated from the executed log
             (results.run_files.write_simulation)
-7. report   one self-contained HTML page opening with what the robot runs (the final set after the schedule
+8-12. loop the site's loop on the run (shotsim_cli.demo_loop): the tunnel's layer from spray parameters that
+            differ from the defaults (a stand-in for the sprayed tunnel), a synthetic before/after scan of it,
+            measured and judged by the site's requirement, the model calibrated on it, the thin patches touched
+            up and judged again; summary.json's `loop` holds every stage's numbers and both passes' ledger
+13. report  one self-contained HTML page opening with what the robot runs (the final set after the schedule
             step, planned and executed side by side: results.run_report), then the sweep, the best sets, the pareto plot, the choice, the speed
             schedule (knots, factor, constant against scheduled lining), the plan and the planned and executed
             lining side by side (results.report); runs/demo/summary.json holds the numbers
@@ -219,6 +223,7 @@ def demo() -> int:
     from results.report import build_report, run_sections_html
     from results.run_report import answer_section
     from shotsim import Goal, Simulator
+    from shotsim_cli.demo_loop import loop as site_loop
     from shotsim_cli.runtime import demo_grid, runs_root
 
     root = os.path.join(runs_root(), "demo")
@@ -228,9 +233,9 @@ def demo() -> int:
     os.makedirs(root, exist_ok=True)
     t0, steps, goal = time.monotonic(), {}, Goal.preset("report")
 
-    def timed(name, fn, *a):
+    def timed(name, fn, *a, **kw):
         t = time.monotonic()
-        r = fn(*a)
+        r = fn(*a, **kw)
         steps[name] = time.monotonic() - t
         return r
 
@@ -252,6 +257,9 @@ def demo() -> int:
     summary["schedule"] = executable.schedule_summary(sched, summary, plan)
     summary["emulator"] = ex
     summary["ledger"] = {"planned": files.metrics.get("ledger"), "executed": (files.executed or {}).get("ledger")}
+    summary["loop"] = timed("loop", site_loop, root, os.path.join(root, "simulate"), run,
+                            float(chosen["section_width_m"]), files.sections_layer, files.executed_layer,
+                            say=say, command=command)
     write_json(os.path.join(root, "summary.json"), summary)
     command("results", "report", sweep_dir, "--out", report)
     say("   (plus the choice, the schedule, the plan and the executed run)")
@@ -266,8 +274,9 @@ def demo() -> int:
     for label, path in (("dataset", sweep_dir), ("chosen set", best_path), ("schedule", sched_dir),
                         ("scheduled set", sched_path), ("run params", os.path.join(root, "run.json")),
                         ("plan", os.path.join(root, "plan")), ("executed log", os.path.join(root, "executed.csv")),
-                        ("simulation", os.path.join(root, "simulate")), ("summary", os.path.join(root, "summary.json")),
-                        ("report", report)):
+                        ("simulation", os.path.join(root, "simulate")),
+                        *((f"loop {k}", v["dir"]) for k, v in summary["loop"]["outputs"].items()),
+                        ("summary", os.path.join(root, "summary.json")), ("report", report)):
         say(f"  {label:<14}{path}")
     say(f"open {os.path.abspath(rep['path'])} in a browser")
     return 0
@@ -313,6 +322,12 @@ def print_outcome(run: dict, ex: dict, summary: dict) -> None:
         + ("follows the TCP speed (TriggSpeed)" if fl.get("follows_speed") else "does not follow the TCP speed"))
     say(f"difference executed - planned: lining mean {summary['difference']['lining_mean_rel']:+.1%}, "
         f"lining nstd {summary['difference']['lining_nstd']:+.3f}")
+    lp = summary["loop"]
+    say(f"site loop  {lp['requirement']} over y {lp['judged_y_m'][0]:.2f}..{lp['judged_y_m'][1]:.2f} m "
+        f"(the tunnel: a stand-in, {', '.join(f'{k} {v:g}' for k, v in lp['true_params'].items())})")
+    for st in lp["stages"]:
+        verdict = "pass" if st["passes"] else "FAIL"
+        say(f"  {st['stage']:<56} mean {_num(st['mean_cm'], 2)} cm, per-m² min {_num(st['min_cm'], 2)} cm: {verdict}")
 
 
 def _clear(d: str) -> None:

@@ -24,7 +24,6 @@ from shotsim_cli.args import add_require_arguments, check_out_dir, require_from_
 from shotsim_cli.spec_flags import pair, add_spec_arguments, spec_from_args
 
 UNITS = ("m", "cm", "mm")
-OUTPUT_FILES = ("thickness.npy", "thickness.parquet", "mesh.ply", "thickness.png", "measure.json")
 
 
 def add_arguments(p) -> None:
@@ -89,12 +88,8 @@ def run(args) -> int:
 
     import numpy as np
 
-    from planner.compliance import compliance_summary, judge_measured
-    from planner.layer_cells import cell_layer
     from planner.measure import MeasureError, MeasureSpec, measure_scans
-    from planner.mesh_io import save_mesh
-    from results.export import write_json, write_npy
-    from results.measure_files import render_thickness_png, write_thickness_parquet
+    from results.measure_files import write_measure_dir
 
     spec = spec_from_args(MeasureSpec, args)
     spec.check()
@@ -108,40 +103,9 @@ def run(args) -> int:
     check_out_dir(args.out)
     t0 = time.perf_counter()
     m = measure_scans(args.before, args.after, mesh=args.mesh, units=args.units, spec=spec, y_range=args.y_range)
-    t_measure = time.perf_counter() - t0
-    os.makedirs(args.out, exist_ok=True)
-    stale = os.path.join(args.out, "measure.json")
-    if os.path.exists(stale):
-        os.unlink(stale)
-    lay = m.layer
-    comp, extra = judge_measured(goal, m) if goal is not None else (None, {})
-    files = list(OUTPUT_FILES[:-1]) + (["compliance.json"] if comp is not None else []) + [OUTPUT_FILES[-1]]
-    write_npy(os.path.join(args.out, "thickness.npy"), lay.thickness_m.astype(np.float32))
-    cells = cell_layer(lay.thickness_m, m.areas, m.chart, mask=m.judged)
-    if comp is not None:
-        extra["failing"] = comp["outline"]
-    write_thickness_parquet(os.path.join(args.out, "thickness.parquet"), m, cells, extra=extra)
-    save_mesh(m.mesh, os.path.join(args.out, "mesh.ply"))
-    outline, label = None, ""
-    if args.min_cm is not None:
-        outline = np.isfinite(lay.thickness_m) & (lay.thickness_m * 100 < args.min_cm) & m.judged
-        label = f"below {args.min_cm:g} cm"
-    if comp is not None and comp["outline"].any():
-        outline = comp["outline"] if outline is None else outline | comp["outline"]
-        label = "failing patches" + (f", {label}" if label else "")
-    render_thickness_png(os.path.join(args.out, "thickness.png"), m.mesh.vertices, m.mesh.faces, lay.thickness_m,
-                         lay.flag, m.report["axis_xz_m"], judged=m.judged, reference=m.reference, outline=outline,
-                         outline_label=label, title=f"layer: {m.report['after']} - {m.report['before']} ({spec.method})")
-    if comp is not None:
-        comp.pop("outline")
-        write_json(os.path.join(args.out, "compliance.json"), comp)
-    ok = lay.flag == 0
-    doc = dict(m.report, min_cm_outline=args.min_cm,
-               compliance=None if comp is None else compliance_summary(comp),
-               sigma_mm_median=float(np.median(lay.sigma_m[ok]) * 1e3) if ok.any() else None,
-               n_points_median=float(np.median(lay.n_points[ok])) if ok.any() else None,
-               files=files, measure_s=t_measure, total_s=time.perf_counter() - t0)
-    write_json(os.path.join(args.out, "measure.json"), doc)
+    doc = write_measure_dir(args.out, m, goal=goal, min_cm=args.min_cm, method=spec.method,
+                            measure_s=time.perf_counter() - t0, t0=t0)
+    files, t_measure = doc["files"], doc["measure_s"]
     if args.json:
         output.emit_json(doc)
         return 0

@@ -52,8 +52,9 @@ def _write_passes(path: str, passes) -> None:
                 w.writerow([k] + [f"{v:.6f}" for v in (*q, *a)] + [f"{p.speed_mps:.4f}", p.repeats])
 
 
-def _plan_and_execute(args, scene, sim, mesh_info, r, params, th, goal, mask, say) -> dict:
-    """Join the passes into a plan (planner.touchup_plan), write its files into args.out, execute it in
+def _plan_and_execute(out_dir, measured_dir, scene, sim, mesh_info, r, params, th, goal, mask, *, flow_lps,
+                      collisions, say) -> dict:
+    """Join the passes into a plan (planner.touchup_plan), write its files into out_dir, execute it in
     virtual time over the measured layer: touchup.json's `plan`, `executed` and `robot` entries."""
     import numpy as np
 
@@ -64,13 +65,13 @@ def _plan_and_execute(args, scene, sim, mesh_info, r, params, th, goal, mask, sa
     from results.export import write_npy
 
     timings = {}
-    tp = plan_touchup(scene, r["passes"], flow_lps=args.flow_lps, collisions=not args.no_collisions,
+    tp = plan_touchup(scene, r["passes"], flow_lps=flow_lps, collisions=collisions,
                       lookahead_m=controller_lookahead_m(), timings=timings)
     plan = touchup_plan_dict(tp, mesh_info=mesh_info, timings=timings)
-    write_plan(args.out, plan, tp.sections, tp.robot, title=f"touch-up of {args.measured}")
+    write_plan(out_dir, plan, tp.sections, tp.robot, title=f"touch-up of {measured_dir}")
     layer0 = np.nan_to_num(th)
     added, pumped, run = execute_over_layer(sim, plan, params, layer0)
-    write_npy(os.path.join(args.out, "executed.npy"), (layer0 + added).astype(np.float32))
+    write_npy(os.path.join(out_dir, "executed.npy"), (layer0 + added).astype(np.float32))
     executed = judge(scene, np.where(mask, layer0 + added, np.nan), goal, mask)
     say(f"plan     {len(plan['targets'])} targets in {len(tp.sections)} pass(es), "
         f"{len(tp.transits)} transit(s); executed in {run.robot_time_s:.1f} s robot time")
@@ -91,6 +92,41 @@ def _plan_and_execute(args, scene, sim, mesh_info, r, params, th, goal, mask, sa
 def run(args) -> int:
     import math
 
+    from shotsim.errors import InputError
+
+    goal = require_from_args(args)
+    model, params = model_from_args(args)
+    if not (math.isfinite(args.flow_lps) and args.flow_lps > 0):
+        raise InputError(f"--flow-lps must be a flow > 0 L/s, got {args.flow_lps}")
+    check_out_dir(args.out)
+    doc, r, _ = touchup_dir(args.measured, args.out, goal, model, params, flow_lps=args.flow_lps,
+                            collisions=not args.no_collisions, say=output.say_for(args))
+    if args.json:
+        output.emit_json(doc)
+        return 0
+    c = doc["concrete"]
+    b, a, ex = r["before"], r["after"], doc["executed"]
+    verdict = lambda j: f"{'passes' if j['passes'] else 'fails'} {doc['require']}: mean {j['mean_cm']:.2f} cm, " \
+                        f"per-m² min {j['min_m2_cm']:.2f} cm"
+    lines = [f"after    {verdict(a)} (before: {'passes' if b['passes'] else 'fails'}, mean {b['mean_cm']:.2f}, "
+             f"min {b['min_m2_cm']:.2f} cm)",
+             f"passes   {len(r['passes'])} over the thin patches: {c['added_m3']:.3f} m³ pumped for {c['missing_m3']:.3f} "
+             f"m³ missing ({c['missing_over_rebound_m3']:.3f} m³ with its rebound, "
+             f"{c['missing_with_rebound_m3']:.3f} m³ with the efficiency's loss too)",
+             "robot    " + ", ".join(f"pass {x['patch']}: {100 * x['reachable_corrected']:.0f} % of {x['targets']} "
+                                     "targets planned" for x in doc["robot"])]
+    if ex is not None:
+        lines.append(f"executed {verdict(ex)}; {ex['pumped_m3']:.3f} m³ pumped")
+    print(lines[0] if args.quiet else "\n".join(lines))
+    return 0
+
+
+def touchup_dir(measured_dir: str, out_dir: str, goal, model, params, *, flow_lps: float = 4.0,
+                collisions: bool = True, say=None) -> tuple:
+    """Plan the touch-up of the measured layer in measured_dir (`shotsim measure`'s DIR: its mesh.ply the scene,
+    the faces it judged) to meet goal (a shotsim.goal.Goal) with the spray model (model, params), join its
+    passes into a plan and execute it, and write out_dir's files (module docstring; touchup.json last).
+    Returns (touchup.json's dict, planner.touchup.touchup's result, the Simulator)."""
     import numpy as np
 
     from planner.scene_cache import load_scene_for
@@ -100,27 +136,22 @@ def run(args) -> int:
     from shotsim.errors import InputError
     from sweeps.calibrate import read_measured
 
-    goal = require_from_args(args)
-    model, params = model_from_args(args)
-    if not (math.isfinite(args.flow_lps) and args.flow_lps > 0):
-        raise InputError(f"--flow-lps must be a flow > 0 L/s, got {args.flow_lps}")
-    check_out_dir(args.out)
-    say = output.say_for(args)
-    mesh = os.path.join(args.measured, "mesh.ply")
+    mesh = os.path.join(measured_dir, "mesh.ply")
     if not os.path.isfile(mesh):
-        raise InputError(f"{args.measured}: no mesh.ply (the output of shotsim measure)")
+        raise InputError(f"{measured_dir}: no mesh.ply (the output of shotsim measure)")
     scene, info = load_scene_for(mesh, say=say)
-    meas = read_measured(args.measured, scene)
+    meas = read_measured(measured_dir, scene)
     sim = Simulator(scene, model, params=params)
-    th = np.where(meas.mask, meas.thickness_m, np.nan)
-    r = touchup(sim, th, goal, params, flow_lps=args.flow_lps)
-    os.makedirs(args.out, exist_ok=True)
-    _write_passes(os.path.join(args.out, "passes.csv"), r["passes"])
-    write_npy(os.path.join(args.out, "predicted.npy"), r["predicted_m"].astype(np.float32))
-    mask = meas.mask & (scene.face_centroids[:, 2] > scene.ground_z + 0.01)
-    ran = _plan_and_execute(args, scene, sim, info, r, params, th, goal, mask, say) if r["passes"] else \
+    th = np.where(meas.mask & meas.judged, meas.thickness_m, np.nan)
+    r = touchup(sim, th, goal, params, flow_lps=flow_lps)
+    os.makedirs(out_dir, exist_ok=True)
+    _write_passes(os.path.join(out_dir, "passes.csv"), r["passes"])
+    write_npy(os.path.join(out_dir, "predicted.npy"), r["predicted_m"].astype(np.float32))
+    mask = meas.mask & meas.judged & (scene.face_centroids[:, 2] > scene.ground_z + 0.01)
+    ran = _plan_and_execute(out_dir, measured_dir, scene, sim, info, r, params, th, goal, mask, flow_lps=flow_lps,
+                            collisions=collisions, say=say) if r["passes"] else \
         {"robot": [], "executed": None, "plan": None}
-    doc = {"measured": os.path.abspath(args.measured), "require": goal.describe(), "before": r["before"],
+    doc = {"measured": os.path.abspath(measured_dir), "require": goal.describe(), "before": r["before"],
            "after": r["after"], "executed": ran["executed"], "target_cm": float(r["target_m"].max() * 100),
            "concrete": {k: r[k] for k in ("added_m3", "missing_m3", "missing_with_rebound_m3", "in_place_m3",
                                           "missing_over_rebound_m3")},
@@ -132,21 +163,5 @@ def run(args) -> int:
     c = doc["concrete"]
     c["ratio"] = c["added_m3"] / c["missing_with_rebound_m3"] if c["missing_with_rebound_m3"] else None
     c["ratio_strict"] = c["added_m3"] / c["missing_over_rebound_m3"] if c["missing_over_rebound_m3"] else None
-    write_json(os.path.join(args.out, "touchup.json"), doc)
-    if args.json:
-        output.emit_json(doc)
-        return 0
-    b, a, ex = r["before"], r["after"], ran["executed"]
-    verdict = lambda j: f"{'passes' if j['passes'] else 'fails'} {doc['require']}: mean {j['mean_cm']:.2f} cm, " \
-                        f"per-m² min {j['min_m2_cm']:.2f} cm"
-    lines = [f"after    {verdict(a)} (before: {'passes' if b['passes'] else 'fails'}, mean {b['mean_cm']:.2f}, "
-             f"min {b['min_m2_cm']:.2f} cm)",
-             f"passes   {len(r['passes'])} over the thin patches: {c['added_m3']:.3f} m³ pumped for {c['missing_m3']:.3f} "
-             f"m³ missing ({c['missing_over_rebound_m3']:.3f} m³ with its rebound, "
-             f"{c['missing_with_rebound_m3']:.3f} m³ with the efficiency's loss too)",
-             "robot    " + ", ".join(f"pass {x['patch']}: {100 * x['reachable_corrected']:.0f} % of {x['targets']} "
-                                     "targets planned" for x in ran["robot"])]
-    if ex is not None:
-        lines.append(f"executed {verdict(ex)}; {ex['pumped_m3']:.3f} m³ pumped")
-    print(lines[0] if args.quiet else "\n".join(lines))
-    return 0
+    write_json(os.path.join(out_dir, "touchup.json"), doc)
+    return doc, r, sim

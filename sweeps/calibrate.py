@@ -52,12 +52,14 @@ class RunSteps(NamedTuple):
 
 class Measured(NamedTuple):
     """thickness_m, sigma_m: (nf,) float64 m mesh order (NaN: unmeasured); mask (nf,) bool the faces fitted;
-    y_m (nf,) centroid chainage; area_m2 (nf,)."""
+    y_m (nf,) centroid chainage; area_m2 (nf,); judged (nf,) bool the faces the measurement judged (its
+    --y-range and wall; None: all)."""
     thickness_m: np.ndarray
     sigma_m: np.ndarray
     mask: np.ndarray
     y_m: np.ndarray
     area_m2: np.ndarray
+    judged: np.ndarray | None = None
 
 
 def _json(path: str, what: str) -> dict:
@@ -102,7 +104,7 @@ def run_steps(run_dir: str, *, say=None) -> RunSteps:
 def read_measured(measured_dir: str, scene, *, tol_m: float = 1e-3) -> Measured:
     """The measured layer of `shotsim measure`'s DIR/thickness.parquet on the run's scene: its faces must be the
     scene's (same count, centroids within tol_m), else CalibrationError. Fitted: the faces flagged measured with
-    a finite thickness and sigma."""
+    a finite thickness and sigma; judged: its `judged` column (every face without one)."""
     import pyarrow.parquet as pq
 
     path = os.path.join(measured_dir, "thickness.parquet")
@@ -126,7 +128,8 @@ def read_measured(measured_dir: str, scene, *, tol_m: float = 1e-3) -> Measured:
     mask = (np.asarray(t["flag"]) == "measured") & np.isfinite(th) & np.isfinite(sg)
     if not mask.any():
         raise CalibrationError(f"{path}: no measured face to calibrate on")
-    return Measured(th, sg, mask, cen[:, 1], np.asarray(t["area_m2"], np.float64))
+    judged = np.asarray(t["judged"], bool) if "judged" in t else np.ones(cen.shape[0], bool)
+    return Measured(th, sg, mask, cen[:, 1], np.asarray(t["area_m2"], np.float64), judged)
 
 
 def calib_data(sim, steps, thickness_m, sigma_m, mask, layer0_m=None):
@@ -350,3 +353,52 @@ def holdout(sim, steps, meas: Measured, *, prior: SprayParams | None = None, n_f
                       "fitted": cell_errors(sim.scene, h, meas.thickness_m, test),
                       "prior": cell_errors(sim.scene, h_prior, meas.thickness_m, test)})
     return {"folds": folds}
+
+
+class Calibration(NamedTuple):
+    """`calibrate_dir`'s result: doc (calibration.json's report), fit (Fit), run (RunSteps), sim (the calibration
+    Simulator, prior params), fitted_m, prior_m ((nf,) m mesh order: the run predicted with the fit, the prior)."""
+    doc: dict
+    fit: Fit
+    run: RunSteps
+    sim: object
+    fitted_m: np.ndarray
+    prior_m: np.ndarray
+
+
+def calibrate_dir(run_dir: str, measured_dir: str, out_dir: str, *, model: SprayModel | None = None,
+                  prior: SprayParams | None = None, method: str = "gauss-newton", folds: int | None = 2,
+                  steps: RunSteps | None = None, say=None) -> Calibration:
+    """`shotsim calibrate`: fit the executed run of run_dir (`run_steps`, or `steps` where already read) to the
+    measured layer of measured_dir (`read_measured`) from the prior (model, prior: default the built-in ones),
+    predict the run with the fit and with the prior (per-m² errors: `cell_errors`), validate on `folds`
+    chainage bands (None: no validation), and write out_dir/model.json (shotsim.model_file, its `calibration`
+    the report) and calibration.json (the report with the loss trace) last."""
+    import time
+
+    from results.export import write_json
+    from shotsim import Simulator
+    from shotsim.model_file import model_document
+
+    model = model if model is not None else SprayModel()
+    prior = prior if prior is not None else SprayParams.of()
+    t0 = time.perf_counter()
+    rs = steps if steps is not None else run_steps(run_dir, say=say)
+    meas = read_measured(measured_dir, rs.scene)
+    sim = Simulator(rs.scene, calibration_model(model), params=prior)
+    fit = fit_params(sim, rs.steps, meas, prior=prior, method=method)
+    h_fit, h_prior = (predict_layer(sim, rs.steps, p) for p in (fit.params, prior))
+    fit_doc = {k: getattr(fit, k) for k in ("values", "free", "se", "corr", "held", "chi2_reduced", "iterations",
+                                            "n_faces")}
+    doc = {"measured": os.path.abspath(measured_dir), "run": os.path.abspath(run_dir), "log": rs.log,
+           "fit": fit_doc,
+           "in_sample": {"fitted": cell_errors(rs.scene, h_fit, meas.thickness_m, meas.mask),
+                         "prior": cell_errors(rs.scene, h_prior, meas.thickness_m, meas.mask)},
+           "validation": None if folds is None else holdout(sim, rs.steps, meas, prior=prior, n_folds=max(folds, 2),
+                                                            method=method)}
+    doc["calibrate_s"] = time.perf_counter() - t0
+    os.makedirs(out_dir, exist_ok=True)
+    write_json(os.path.join(out_dir, "model.json"), model_document(fitted_model(model, fit.params), fit.params,
+                                                                   calibration=doc))
+    write_json(os.path.join(out_dir, "calibration.json"), dict(doc, loss_trace=fit.loss_trace))
+    return Calibration(doc, fit, rs, sim, h_fit, h_prior)

@@ -244,3 +244,60 @@ def test_bad_input_one_line(pair, work, tmp_path):
     (run2 / "executed" / "metrics.json").write_text(json.dumps(ex))
     rc, _, err = call(["calibrate", "--measured", pair["measured"], "--run", run2, "--out", tmp_path / "c"])
     assert_one_error_line(rc, err, "never on")
+
+
+def test_demo_loop_on_the_pair(pair, work):
+    """The demo's site loop (shotsim_cli.demo_loop.loop) on the pair's executed run: the stand-in tunnel
+    (demo_loop.TRUE_PARAMS) scanned (3 mm noise, 2 % dust), measured on the run's mesh over the run's band,
+    calibrated and touched up (no collision checks: tests/test_touchup.py), against a requirement the default
+    model's prediction meets (95 % of its mean, 90 % of its per-m² minimum, over the faces measure judges). The
+    measured layer is the stand-in's within 3 mm per m² at p95 (its noise averaged over a cell); it misses the
+    requirement as the stand-in does; the fitted efficiency is the stand-in's within 0.03 and the fitted model
+    predicts the measured layer better than the default one;
+    after the touch-up the predicted layer passes, and so does the stand-in with the same passes; the ledger
+    of both passes balances and the touch-up's pumped volume is the passes' own."""
+    from planner.compliance import judge_layer
+    from planner.measure import MeasureSpec, reference_mask
+    from planner.scene_build import find_ground_z
+    from shotsim.goal import Goal
+    from shotsim_cli import demo_loop
+
+    sim, run_dir = pair["sim"], pair["run"]
+    planned = np.load(run_dir / "heightmap.npy").astype(np.float64)
+    executed = np.load(run_dir / "executed" / "heightmap.npy").astype(np.float64)
+    run, width = {"sections": 1, "increment_m": 0.6, "centre_m": 0.0}, 0.6
+    band = demo_loop.judged_band(run, width)
+    assert band == pytest.approx((-0.3, 0.3))
+    sc, spec = sim.scene, MeasureSpec()
+    c = sc.face_centroids                                    # the faces measure judges (planner.measure_scans)
+    ground = find_ground_z(sc.vertices, sc.faces)
+    judged = ~reference_mask(c, ground, spec)[0] & (c[:, 2] > ground + spec.reference_below_m) & (np.abs(c[:, 1]) <= 0.3)
+    st = judge_layer(Goal.parse("mean>=1cm"), executed, sc.vertices, sc.faces, sc.axis_xz, judged)["stats"]
+    require = f"mean>={0.95 * st['mean_cm']:.2f}cm,min>={0.9 * st['m2_min_cm']:.2f}cm/m2"
+    lines = []
+    out = demo_loop.loop(str(work / "loop"), str(run_dir), run, width, planned, executed, say=lines.append,
+                         command=lambda *a: lines.append(" ".join(map(str, a))), require=require, collisions=False)
+    names = [s["stage"] for s in out["stages"]]
+    assert [n.split(":")[0] for n in names] == ["predicted", "predicted", "measured", "calibrated prediction",
+                                                "after touch-up", "after touch-up"], names
+    pred, meas, after, after_true = (out["stages"][i] for i in (1, 2, 4, 5))
+    assert pred["passes"] and not meas["passes"] and "FAIL" in meas["note"], (require, out["stages"])
+    err = out["errors"]
+    assert err["measured_vs_tunnel"]["p95_mm"] <= 3.0, err
+    assert err["calibrated_vs_measured"]["p95_mm"] < err["default_vs_measured"]["p95_mm"], err
+    p = out["params"]      # one section: the spread trades against the rebound on concrete (the demo's run separates them)
+    assert "efficiency" in p["free"] and abs(p["fitted"]["efficiency"] - 0.88) < 0.03, p
+    assert after["passes"] and after_true["passes"], out["stages"]
+    assert after["mean_cm"] > meas["mean_cm"] and after["min_cm"] > meas["min_cm"]
+    led = out["ledger"]
+    assert set(led) == {"pass 1, stand-in", "pass 1, calibrated", "touch-up, calibrated", "touch-up, stand-in"}
+    for v in led.values():
+        assert abs(v["balance"]) < 1e-6 and v["pumped_m3"] > 0
+    assert led["pass 1, stand-in"]["pumped_m3"] == led["pass 1, calibrated"]["pumped_m3"]     # the same log
+    assert led["touch-up, calibrated"]["pumped_m3"] == pytest.approx(out["touchup"]["concrete"]["added_m3"], rel=0.02)
+    assert after["concrete_m3_per_m"] == pytest.approx(
+        (led["pass 1, calibrated"]["pumped_m3"] + led["touch-up, calibrated"]["pumped_m3"]) / 0.6)
+    files = {k: set(v["files"]) for k, v in out["outputs"].items()}
+    assert {"before.ply", "after.ply", "scan.json"} <= files["scan"] and "measure.json" in files["measure"]
+    assert "model.json" in files["calibrate"] and {"touchup.json", "passes.csv"} <= files["touchup"]
+    assert any(line.startswith("touchup --measured") for line in lines)

@@ -7,6 +7,7 @@ the whole module), run in-process through `main(argv)`; two runs go through the 
 from __future__ import annotations
 
 import contextlib
+import html as html_mod
 import io
 import json
 import math
@@ -417,8 +418,9 @@ frequency = [5]
 def test_demo_end_to_end(tmp_path, monkeypatch, cache):
     """make demo on a two-set subset of Table 1: sweep -> choice by the executed lining (--executable 5: both
     sets) -> a run of sections at the chosen increment planned -> emulator over loopback -> planned and
-    executed run simulated -> report; summary.json holds chosen, planned and executed, and the executed
-    lining is within 5 % (mean) and 0.03 (nstd) of the planned one."""
+    executed run simulated -> the site's loop (stand-in tunnel, scans, measure, calibrate, touch-up) -> report;
+    summary.json holds chosen, planned and executed, and the executed lining is within 5 % (mean) and 0.03
+    (nstd) of the planned one; its `loop` as _check_demo_loop says."""
     from shotsim_cli import demo
 
     (tmp_path / "grid.toml").write_text(DEMO_GRID)
@@ -477,10 +479,50 @@ def test_demo_end_to_end(tmp_path, monkeypatch, cache):
     if led["executed"]["log_pumped_m3"] is not None:          # the emulator's pump columns
         assert led["executed"]["pumped_m3"] == pytest.approx(led["executed"]["log_pumped_m3"], rel=1e-3)
     assert "The concrete ledger" in html and "ACI 506: 25-50 %" in html
+    _check_demo_loop(s, lead)
     assert "Speed schedule" in html and s["schedule"]["command"] in html
     assert "lining nstd against advance rate" in html and html.count("data:image/png;base64,") >= 8
-    for label in ("dataset", "chosen set", "plan", "executed log", "simulation", "summary", "report"):
+    for label in ("dataset", "chosen set", "plan", "executed log", "simulation", "loop measure", "loop touchup",
+                  "summary", "report"):
         assert label in out_s.getvalue()
+
+
+def _check_demo_loop(s: dict, lead: str) -> None:
+    """summary.json's `loop` (shotsim_cli.demo_loop) and the report's lead: the stand-in's parameters; the
+    measured layer is the stand-in's within 1 mm per m² at p95 and the calibrated prediction the measured
+    layer's within 2 mm (the default model's misses it by more); every fitted parameter the stand-in differs
+    in lies closer to it than the default, the others within 0.01 of it; after the touch-up the predicted layer
+    passes the requirement (and the stand-in's with the same passes); the ledger of both passes balances,
+    pass 1 pumps what the executed log pumped; the lead shows every stage, the parameters and the ledger."""
+    from shotsim_cli import demo_loop
+
+    lp = s["loop"]
+    assert lp["requirement"] == demo_loop.SITE_REQUIRE and lp["true_params"] == demo_loop.TRUE_PARAMS
+    planned, executed, measured, calibrated, after, after_true = lp["stages"]
+    assert planned["stage"].startswith("predicted: the plan") and after_true["stage"].endswith("(stand-in)")
+    err = lp["errors"]
+    assert err["measured_vs_tunnel"]["p95_mm"] <= 1.0 and err["calibrated_vs_measured"]["p95_mm"] <= 2.0, err
+    assert err["default_vs_measured"]["p95_mm"] > 2 * err["calibrated_vs_measured"]["p95_mm"], err
+    assert abs(calibrated["mean_cm"] - measured["mean_cm"]) <= 0.05 and measured["mean_cm"] < 0.95 * executed["mean_cm"]
+    p = lp["params"]
+    for k in p["free"]:
+        if p["stand_in"][k] != p["default"][k]:
+            assert abs(p["fitted"][k] - p["stand_in"][k]) < abs(p["default"][k] - p["stand_in"][k]), (k, p)
+        else:
+            assert abs(p["fitted"][k] - p["stand_in"][k]) <= 0.01, (k, p)
+    assert {"efficiency", "spread"} <= set(p["free"])
+    assert after["passes"] and after_true["passes"], lp["stages"]
+    led = lp["ledger"]
+    assert led["pass 1, calibrated"]["pumped_m3"] == pytest.approx(s["ledger"]["executed"]["pumped_m3"], rel=1e-6)
+    if not measured["passes"]:                       # a touch-up was needed: its passes in the ledger
+        assert lp["touchup"]["passes"] and {"touch-up, calibrated", "touch-up, stand-in"} <= set(led)
+        assert after["concrete_m3_per_m"] > measured["concrete_m3_per_m"]
+    for v in led.values():
+        assert abs(v["balance"]) < 1e-6
+    assert "The site's loop" in lead and "is a stand-in" in lead and "The concrete ledger of both passes" in lead
+    for st in lp["stages"]:
+        assert html_mod.escape(st["stage"]) in lead
+    assert "stand-in tunnel" in lead and "fitted" in lead
 
 
 def _check_demo_schedule(d, best, s) -> None:
