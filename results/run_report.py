@@ -104,7 +104,7 @@ def params_table(params: dict) -> str:
     fitted, se, held = params.get("fitted") or {}, params.get("se") or {}, params.get("held") or {}
     rows = "".join(f"<tr><td>{esc(k)}</td><td>{_num((params.get('default') or {}).get(k), 3)}</td>"
                    f"<td>{_num((params.get('stand_in') or {}).get(k), 3)}</td><td>{_num(v, 3)}"
-                   + (f" ± {_num(se[k], 3)}" if k in se else " (held)" if k in held else "") + "</td></tr>"
+                   + (f" ± {se[k]:.2g}" if k in se else " (held)" if k in held else "") + "</td></tr>"
                    for k, v in fitted.items())
     return ("<table><tr><th>spray parameter</th><th>default</th><th>stand-in tunnel</th><th>fitted</th></tr>"
             f"{rows}</table>")

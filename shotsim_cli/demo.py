@@ -22,11 +22,11 @@
             plan's corner zones (and the pump's stroke signal with pump sync)
 6. predict  the planned run (simulate --sections) and the deposit re-simulated from the executed log
             (results.run_files.write_simulation)
-8-12. loop the site's loop on the run (shotsim_cli.demo_loop): the tunnel's layer from spray parameters that
+7-11. loop  the site's loop on the run (shotsim_cli.demo_loop): the tunnel's layer from spray parameters that
             differ from the defaults (a stand-in for the sprayed tunnel), a synthetic before/after scan of it,
             measured and judged by the site's requirement, the model calibrated on it, the thin patches touched
             up and judged again; summary.json's `loop` holds every stage's numbers and both passes' ledger
-13. report  one self-contained HTML page opening with what the robot runs (the final set after the schedule
+12. report  one self-contained HTML page opening with what the robot runs (the final set after the schedule
             step, planned and executed side by side: results.run_report), then the sweep, the best sets, the pareto plot, the choice, the speed
             schedule (knots, factor, constant against scheduled lining), the plan and the planned and executed
             lining side by side (results.report); runs/demo/summary.json holds the numbers

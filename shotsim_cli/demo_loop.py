@@ -1,15 +1,15 @@
-"""The demo's site loop (`make demo` steps 8-12): what a crew does after the robot sprayed, on the demo's run.
+"""The demo's site loop (`make demo` steps 7-11): what a crew does after the robot sprayed, on the demo's run.
 
-8. the tunnel  the layer the tunnel "got": the executed log deposited with spray parameters that differ from the
+7. the tunnel  the layer the tunnel "got": the executed log deposited with spray parameters that differ from the
                defaults (TRUE_PARAMS: less efficient, a wider spray, rebound on concrete), written as a layer
                directory `scan synth --layer` reads. It stands in for the sprayed tunnel: no later step reads it,
                only the scans of it and the executed log, as on site
-9. scan        a synthetic before/after pair of laser scans of it (results.scan_files.write_synth_dir, SCAN)
-10. measure    the layer per face from the two scans on the run's mesh (planner.measure, results.measure_files),
+8. scan        a synthetic before/after pair of laser scans of it (results.scan_files.write_synth_dir, SCAN)
+9. measure     the layer per face from the two scans on the run's mesh (planner.measure, results.measure_files),
                judged over the run's steady band by the site's requirement SITE_REQUIRE (planner.compliance)
-11. calibrate  the spray parameters fitted to the measured layer from the executed log (sweeps.calibrate), and the
+10. calibrate  the spray parameters fitted to the measured layer from the executed log (sweeps.calibrate), and the
                run predicted again with them
-12. touch up   short passes over the patches that fail the requirement (planner.touchup through
+11. touch up   short passes over the patches that fail the requirement (planner.touchup through
                `shotsim touchup`'s touchup_dir), their layer predicted with the calibrated model and judged
                again; the same passes deposited on the stand-in say whether the tunnel itself now passes
 
@@ -83,7 +83,7 @@ def ledger_record(sim, steps, h_mesh, source: str, run_m: float) -> dict:
 
 
 def tunnel_and_scan(d: dict, sim_dir: str, *, say, command) -> tuple:
-    """Steps 8-9: the stand-in's layer of the executed run of sim_dir into d["tunnel"] (heightmap.npy, mesh.ply),
+    """Steps 7-8: the stand-in's layer of the executed run of sim_dir into d["tunnel"] (heightmap.npy, mesh.ply),
     its scan pair into d["scan"]. Returns (the run's sweeps.calibrate.RunSteps, the stand-in's Simulator,
     its layer (nf,) m mesh order, scan.json's dict)."""
     from planner.scanner import ScannerSpec
@@ -114,7 +114,7 @@ def tunnel_and_scan(d: dict, sim_dir: str, *, say, command) -> tuple:
 
 
 def measure_step(d: dict, scan: dict, sim_dir: str, band: tuple, require: str, *, say, command) -> tuple:
-    """Step 10: the layer of the scan pair on the run's mesh over the band (y lo, hi m) into d["measure"],
+    """Step 9: the layer of the scan pair on the run's mesh over the band (y lo, hi m) into d["measure"],
     judged by require. Returns (planner.measure.Measured, measure.json's dict)."""
     from planner.measure import MeasureSpec, measure_scans
     from results.measure_files import write_measure_dir
@@ -133,7 +133,7 @@ def measure_step(d: dict, scan: dict, sim_dir: str, band: tuple, require: str, *
 
 def calibrate_and_touch_up(d: dict, sim_dir: str, rs, require: str, *, say, command,
                            collisions: bool = True) -> tuple:
-    """Steps 11-12: the model fitted to d["measure"] from the executed run (into d["calibrate"]), the touch-up
+    """Steps 10-11: the model fitted to d["measure"] from the executed run (into d["calibrate"]), the touch-up
     planned with it (into d["touchup"]; collisions: check its passes for collisions). Returns
     (sweeps.calibrate.Calibration, touchup.json's dict, planner.touchup.touchup's result)."""
     from shotsim.goal import Goal
@@ -179,7 +179,7 @@ def both_passes(rs, sim_true, h_true, c, tu, measured_m, run_m: float) -> tuple:
 
 def loop(root: str, sim_dir: str, run: dict, width_m: float, planned_h, executed_h, *, say, command,
          require: str = SITE_REQUIRE, collisions: bool = True) -> dict:
-    """Steps 8-12 on the demo's run. sim_dir: its `simulate --executed` directory; run:
+    """Steps 7-11 on the demo's run. sim_dir: its `simulate --executed` directory; run:
     results.executable.run_geometry; width_m: a section's width; planned_h, executed_h: the planned and the
     executed run's layers (nf,) m mesh order (default model); require: the site's requirement (rules);
     collisions: check the touch-up's passes for collisions (touchup --no-collisions when False).
