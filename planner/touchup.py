@@ -123,8 +123,9 @@ def pass_path(scene, faces, inset_m: float = INSETS_M[0]) -> tuple:
         if not band.any():
             continue
         lo, hi = max(y[band].min() + inset_m, y_min), min(y[band].max() - inset_m, y_max)
-        if hi <= lo:
-            lo = hi = float(np.clip(0.5 * (y[band].min() + y[band].max()), y_min, y_max))
+        if hi <= lo:                       # a row shorter than its insets: POINT_M about its middle
+            mid = float(np.clip(0.5 * (y[band].min() + y[band].max()), y_min, y_max))
+            lo, hi = max(mid - 0.5 * POINT_M, y_min), min(mid + 0.5 * POINT_M, y_max)
         ys = np.linspace(lo, hi, max(int(np.ceil((hi - lo) / POINT_M)) + 1, 2))
         pts_s.append(np.full(ys.shape, sv))
         pts_y.append(ys if len(pts_y) % 2 == 0 else ys[::-1])

@@ -117,9 +117,18 @@ def execute_over_layer(sim, plan: dict, params, layer0_m) -> tuple:
     the layered model (shotsim.calibrate.predict_layer, its rebound on concrete reading the layer there) over
     layer0_m (nf,) m mesh order, with params (SprayParams): (added (nf,) m mesh order, pumped m³, the
     Execution). The pump and flow as the plan's `params` (Trajectory) and its logged pump rate."""
+    from shotsim.calibrate import predict_layer
+
+    steps, run = plan_steps(plan)
+    return predict_layer(sim, steps, params, layer0_m), float(np.sum(steps.volume)), run
+
+
+def plan_steps(plan: dict) -> tuple:
+    """A plan.json object executed in virtual time (robot_link.offline, the emulator's motion): (its deposition
+    steps, shotsim.executed.ExecutedSteps with the pump and flow of the plan's `params` and its logged pump
+    rate; the Execution)."""
     from robot_link.joint_plan import plan_from_dict
     from robot_link.offline import execute
-    from shotsim.calibrate import predict_layer
     from shotsim.executed import executed_steps
 
     run = execute(plan_from_dict(plan))
@@ -127,7 +136,7 @@ def execute_over_layer(sim, plan: dict, params, layer0_m) -> tuple:
     steps = executed_steps(log["t_s"], log["tcp"], log["axis"], log["spray"], dt=tr["dt"], period=tr["period"],
                            duty=tr["duty"], flow_high=tr["flow_high"], phase=tr.get("phase", 0.0),
                            pump=log.get("pump"), rate=log.get("pump_rate"))
-    return predict_layer(sim, steps, params, layer0_m), float(np.sum(steps.volume)), run
+    return steps, run
 
 
 def lining_pair(sim, traj, layers, metrics, goal, increment=None) -> tuple:

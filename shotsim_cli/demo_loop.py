@@ -10,8 +10,9 @@
 10. calibrate  the spray parameters fitted to the measured layer from the executed log (sweeps.calibrate), and the
                run predicted again with them
 11. touch up   short passes over the patches that fail the requirement (planner.touchup through
-               `shotsim touchup`'s touchup_dir), their layer predicted with the calibrated model and judged
-               again; the same passes deposited on the stand-in say whether the tunnel itself now passes
+               `shotsim touchup`'s touchup_dir), their layer predicted with the calibrated model, joined into a
+               plan and executed in virtual time, and judged again; the executed plan deposited on the stand-in
+               says whether the tunnel itself now passes
 
 Each step prints the `shotsim` command line it stands for. `loop(...)` returns summary.json's `loop` block: the
 stand-in, the requirement, one row per stage (predicted, measured, calibrated prediction, after touch-up: mean,
@@ -52,21 +53,6 @@ def stage(name: str, rep: dict, *, note: str = "", concrete_m3_per_m=None) -> di
     st = rep["stats"]
     return {"stage": name, "mean_cm": st["mean_cm"], "min_cm": st["m2_min_cm"], "p5_cm": st.get("p5_cm"),
             "passes": rep["passes"], "concrete_m3_per_m": concrete_m3_per_m, "note": note}
-
-
-def pass_steps(passes, flow_lps: float):
-    """shotsim.executed.ExecutedSteps of every touch-up pass in turn (planner.touchup.pass_steps, each at its
-    speed and repeats), the clock running on from one pass to the next."""
-    from planner.touchup import pass_steps as one
-    from shotsim.executed import ExecutedSteps
-
-    parts, t = [], 0.0
-    for p in passes:
-        s = one(p.tcp, p.axis, p.speed_mps, flow_lps, p.repeats)
-        parts.append(s._replace(t_s=s.t_s + t))
-        t = float(parts[-1].t_s[-1])
-    cat = lambda f: np.concatenate([getattr(s, f) for s in parts])
-    return ExecutedSteps(cat("tcp"), cat("axis"), cat("volume"), cat("t_s"), cat("speed"), parts[0].t_on)
 
 
 def ledger_record(sim, steps, h_mesh, source: str, run_m: float) -> dict:
@@ -159,22 +145,28 @@ def calibrate_and_touch_up(d: dict, sim_dir: str, rs, require: str, *, say, comm
     return c, doc, tu
 
 
-def both_passes(rs, sim_true, h_true, c, tu, measured_m, run_m: float) -> tuple:
-    """The concrete ledger of both passes (the run, the touch-up's passes) with the fitted model and on the
-    stand-in, per metre of the run (run_m m), and the stand-in's layer after the touch-up (nf,) m."""
+def both_passes(rs, sim_true, h_true, c, tu_dir: str, tu, measured_m, run_m: float) -> tuple:
+    """The concrete ledger of both passes (the run; the touch-up's plan in tu_dir executed in virtual time) with
+    the fitted model and on the stand-in, per metre of the run (run_m m), and the stand-in's layer after the
+    executed touch-up and the measured one's with the fitted model, (nf,) m each (without a touch-up: the stand-in's
+    and the measured layer)."""
+    import json
+
+    from results.executable import plan_steps
     from shotsim.calibrate import predict_layer
 
-    sim_fit, fitted = c.sim.with_params(c.fit.params), c.fit.params
+    sim_fit = c.sim.with_params(c.fit.params)
     ledger = {"pass 1, stand-in": ledger_record(sim_true, rs.steps, h_true, "pass 1 (the tunnel, stand-in)", run_m),
               "pass 1, calibrated": ledger_record(sim_fit, rs.steps, c.fitted_m, "pass 1 (fitted model)", run_m)}
     if not tu["passes"]:
-        return ledger, h_true
-    steps = pass_steps(tu["passes"], FLOW_LPS)
-    h_fit = predict_layer(sim_fit, steps, fitted, np.nan_to_num(measured_m))
+        return ledger, h_true, np.nan_to_num(measured_m)
+    with open(os.path.join(tu_dir, "plan.json"), encoding="utf-8") as fh:
+        steps, _ = plan_steps(json.load(fh))
+    h_fit = predict_layer(sim_fit, steps, c.fit.params, np.nan_to_num(measured_m))
     h_on_true = predict_layer(sim_true, steps, sim_true.params, h_true)
     ledger["touch-up, calibrated"] = ledger_record(sim_fit, steps, h_fit, "touch-up (fitted model)", run_m)
     ledger["touch-up, stand-in"] = ledger_record(sim_true, steps, h_on_true, "touch-up (the tunnel, stand-in)", run_m)
-    return ledger, h_true + h_on_true
+    return ledger, h_true + h_on_true, np.nan_to_num(measured_m) + h_fit
 
 
 def loop(root: str, sim_dir: str, run: dict, width_m: float, planned_h, executed_h, *, say, command,
@@ -203,7 +195,7 @@ def loop(root: str, sim_dir: str, run: dict, width_m: float, planned_h, executed
     times["calibrate"], times["touchup"] = c.doc["calibrate_s"], time.monotonic() - t - c.doc["calibrate_s"]
     t = time.monotonic()
     measured, scene, goal, fit = m.layer.thickness_m, rs.scene, Goal.parse(require), c.fit
-    ledger, h_after_true = both_passes(rs, sim_true, h_true, c, tu, measured, run_m)
+    ledger, h_after_true, h_after_fit = both_passes(rs, sim_true, h_true, c, d["touchup"], tu, measured, run_m)
     jl = lambda h: judge_layer(goal, np.asarray(h, np.float64), scene.vertices, scene.faces, scene.axis_xz, m.judged)
     per_m = lambda key: ((ledger.get(key) or {}).get("per_metre") or {}).get("concrete_m3_per_m") or 0.0
     first, both = per_m("pass 1, calibrated"), per_m("pass 1, calibrated") + per_m("touch-up, calibrated")
@@ -218,8 +210,10 @@ def loop(root: str, sim_dir: str, run: dict, width_m: float, planned_h, executed
               note=", ".join(f"{k} {v:.3g}" for k, v in fit.values.items() if k in fit.free)),
         stage("after touch-up: predicted (fitted model)", jl(tu["predicted_m"]), concrete_m3_per_m=both,
               note=f"{len(tu['passes'])} passes, {1000 * tu['added_m3']:.1f} L pumped; m³/m: both passes"),
+        stage("after touch-up: the plan as executed (fitted model)", jl(h_after_fit), concrete_m3_per_m=both,
+              note="the passes joined into a plan, executed in virtual time"),
         stage("after touch-up: the tunnel (stand-in)", jl(h_after_true), concrete_m3_per_m=both,
-              note="the same passes deposited on the stand-in"),
+              note="the executed plan deposited on the stand-in"),
     ]
     err = lambda a, b: cell_errors(scene, np.nan_to_num(a), b, m.judged & np.isfinite(b))
     errors = {"measured_vs_tunnel": err(measured, h_true), "default_vs_measured": err(executed_h, measured),
@@ -233,6 +227,7 @@ def loop(root: str, sim_dir: str, run: dict, width_m: float, planned_h, executed
             "scan": {k: scan[k] for k in ("spec", "layer_volume_m3", "scans")},
             "measure": {k: meas_doc.get(k) for k in ("compliance", "registration", "layer")},
             "calibration": {k: c.doc.get(k) for k in ("fit", "in_sample", "validation", "calibrate_s")},
-            "touchup": {k: tu_doc.get(k) for k in ("before", "after", "concrete", "passes", "robot", "target_cm")},
+            "touchup": {k: tu_doc.get(k) for k in ("before", "after", "executed", "concrete", "passes", "robot", "plan",
+                                                   "target_cm")},
             "outputs": {k: {"dir": v, "files": sorted(os.listdir(v))} for k, v in d.items()},
             "wall_s": times}

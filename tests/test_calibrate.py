@@ -254,8 +254,8 @@ def test_demo_loop_on_the_pair(pair, work):
     measured layer is the stand-in's within 3 mm per m² at p95 (its noise averaged over a cell); it misses the
     requirement as the stand-in does; the fitted efficiency is the stand-in's within 0.03 and the fitted model
     predicts the measured layer better than the default one;
-    after the touch-up the predicted layer passes, and so does the stand-in with the same passes; the ledger
-    of both passes balances and the touch-up's pumped volume is the passes' own."""
+    after the touch-up the predicted layer passes, and so does the stand-in with the executed plan; the ledger
+    of both passes balances and the touch-up's pumped volume is its executed plan's."""
     from planner.compliance import judge_layer
     from planner.measure import MeasureSpec, reference_mask
     from planner.scene_build import find_ground_z
@@ -279,8 +279,8 @@ def test_demo_loop_on_the_pair(pair, work):
                          command=lambda *a: lines.append(" ".join(map(str, a))), require=require, collisions=False)
     names = [s["stage"] for s in out["stages"]]
     assert [n.split(":")[0] for n in names] == ["predicted", "predicted", "measured", "calibrated prediction",
-                                                "after touch-up", "after touch-up"], names
-    pred, meas, after, after_true = (out["stages"][i] for i in (1, 2, 4, 5))
+                                                "after touch-up", "after touch-up", "after touch-up"], names
+    pred, meas, after, after_true = (out["stages"][i] for i in (1, 2, 4, 6))
     assert pred["passes"] and not meas["passes"] and "FAIL" in meas["note"], (require, out["stages"])
     err = out["errors"]
     assert err["measured_vs_tunnel"]["p95_mm"] <= 3.0, err
@@ -294,10 +294,10 @@ def test_demo_loop_on_the_pair(pair, work):
     for v in led.values():
         assert abs(v["balance"]) < 1e-6 and v["pumped_m3"] > 0
     assert led["pass 1, stand-in"]["pumped_m3"] == led["pass 1, calibrated"]["pumped_m3"]     # the same log
-    assert led["touch-up, calibrated"]["pumped_m3"] == pytest.approx(out["touchup"]["concrete"]["added_m3"], rel=0.02)
+    assert led["touch-up, calibrated"]["pumped_m3"] == pytest.approx(out["touchup"]["executed"]["pumped_m3"], rel=1e-9)
     assert after["concrete_m3_per_m"] == pytest.approx(
         (led["pass 1, calibrated"]["pumped_m3"] + led["touch-up, calibrated"]["pumped_m3"]) / 0.6)
     files = {k: set(v["files"]) for k, v in out["outputs"].items()}
     assert {"before.ply", "after.ply", "scan.json"} <= files["scan"] and "measure.json" in files["measure"]
-    assert "model.json" in files["calibrate"] and {"touchup.json", "passes.csv"} <= files["touchup"]
+    assert "model.json" in files["calibrate"] and {"touchup.json", "passes.csv", "plan.json"} <= files["touchup"]
     assert any(line.startswith("touchup --measured") for line in lines)

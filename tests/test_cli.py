@@ -492,13 +492,13 @@ def _check_demo_loop(s: dict, lead: str) -> None:
     measured layer is the stand-in's within 1 mm per m² at p95 and the calibrated prediction the measured
     layer's within 2 mm (the default model's misses it by more); every fitted parameter the stand-in differs
     in lies closer to it than the default, the others within 0.01 of it; after the touch-up the predicted layer
-    passes the requirement (and the stand-in's with the same passes); the ledger of both passes balances,
+    passes the requirement, as does its plan as executed and the stand-in's with the executed plan; the ledger of both passes balances,
     pass 1 pumps what the executed log pumped; the lead shows every stage, the parameters and the ledger."""
     from shotsim_cli import demo_loop
 
     lp = s["loop"]
     assert lp["requirement"] == demo_loop.SITE_REQUIRE and lp["true_params"] == demo_loop.TRUE_PARAMS
-    planned, executed, measured, calibrated, after, after_true = lp["stages"]
+    planned, executed, measured, calibrated, after, after_executed, after_true = lp["stages"]
     assert planned["stage"].startswith("predicted: the plan") and after_true["stage"].endswith("(stand-in)")
     err = lp["errors"]
     assert err["measured_vs_tunnel"]["p95_mm"] <= 1.0 and err["calibrated_vs_measured"]["p95_mm"] <= 2.0, err
@@ -511,7 +511,7 @@ def _check_demo_loop(s: dict, lead: str) -> None:
         else:
             assert abs(p["fitted"][k] - p["stand_in"][k]) <= 0.01, (k, p)
     assert {"efficiency", "spread"} <= set(p["free"])
-    assert after["passes"] and after_true["passes"], lp["stages"]
+    assert after["passes"] and after_executed["passes"] and after_true["passes"], lp["stages"]
     led = lp["ledger"]
     assert led["pass 1, calibrated"]["pumped_m3"] == pytest.approx(s["ledger"]["executed"]["pumped_m3"], rel=1e-6)
     if not measured["passes"]:                       # a touch-up was needed: its passes in the ledger
