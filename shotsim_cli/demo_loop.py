@@ -120,8 +120,11 @@ def measure_step(d: dict, scan: dict, sim_dir: str, band: tuple, require: str, *
 def calibrate_and_touch_up(d: dict, sim_dir: str, rs, require: str, *, say, command,
                            collisions: bool = True) -> tuple:
     """Steps 10-11: the model fitted to d["measure"] from the executed run (into d["calibrate"]), the touch-up
-    planned with it (into d["touchup"]; collisions: check its passes for collisions). Returns
+    planned with it (into d["touchup"]; collisions: check its plan for collisions; where no collision-free plan
+    is found, the one-line reason is kept as touchup.json-like doc's `plan_error` and the plan is made without
+    the checks, which the summary says). Returns
     (sweeps.calibrate.Calibration, touchup.json's dict, planner.touchup.touchup's result)."""
+    from shotsim.errors import InputError
     from shotsim.goal import Goal
     from shotsim.model_file import read_model_file
     from shotsim_cli.touchup_cmd import touchup_dir
@@ -134,11 +137,21 @@ def calibrate_and_touch_up(d: dict, sim_dir: str, rs, require: str, *, say, comm
     say("calibrated " + ", ".join(f"{k} {v:.4g}" + (f" ± {fit.se[k]:.2g}" if k in fit.se else " (held)")
                                   for k, v in fit.values.items()))
     model_json = os.path.join(d["calibrate"], "model.json")
-    command("touchup", "--measured", d["measure"], "--model", model_json, "--require", require, "--out", d["touchup"],
-            *(() if collisions else ("--no-collisions",)))
-    goal = Goal.parse(require)
-    doc, tu, _ = touchup_dir(d["measure"], d["touchup"], goal, *read_model_file(model_json), flow_lps=FLOW_LPS,
-                             collisions=collisions, say=say)
+    goal, plan_error = Goal.parse(require), None
+    for check in ((True, False) if collisions else (False,)):
+        command("touchup", "--measured", d["measure"], "--model", model_json, "--require", require, "--out",
+                d["touchup"], *(() if check else ("--no-collisions",)))
+        try:
+            doc, tu, _ = touchup_dir(d["measure"], d["touchup"], goal, *read_model_file(model_json),
+                                     flow_lps=FLOW_LPS, collisions=check, say=say)
+            break
+        except InputError as e:            # no collision-free plan of the passes: said, and planned without
+            if not check:
+                raise
+            plan_error = str(e)
+            say(f"touch-up plan with collision checks: {plan_error}; planned again without them")
+            shutil.rmtree(d["touchup"], ignore_errors=True)
+    doc["plan_error"] = plan_error
     k = doc["concrete"]
     say(f"touch-up {len(tu['passes'])} passes: {1000 * k['added_m3']:.1f} L pumped for {1000 * k['missing_m3']:.1f} L "
         f"missing; predicted after: {'passes' if tu['after']['passes'] else 'FAILS'} {goal.describe()}")
@@ -211,7 +224,8 @@ def loop(root: str, sim_dir: str, run: dict, width_m: float, planned_h, executed
         stage("after touch-up: predicted (fitted model)", jl(tu["predicted_m"]), concrete_m3_per_m=both,
               note=f"{len(tu['passes'])} passes, {1000 * tu['added_m3']:.1f} L pumped; m³/m: both passes"),
         stage("after touch-up: the plan as executed (fitted model)", jl(h_after_fit), concrete_m3_per_m=both,
-              note="the passes joined into a plan, executed in virtual time"),
+              note="the passes joined into a plan, executed in virtual time" + (
+                  f" (planned WITHOUT collision checks: {tu_doc['plan_error']})" if tu_doc.get("plan_error") else "")),
         stage("after touch-up: the tunnel (stand-in)", jl(h_after_true), concrete_m3_per_m=both,
               note="the executed plan deposited on the stand-in"),
     ]
@@ -228,6 +242,6 @@ def loop(root: str, sim_dir: str, run: dict, width_m: float, planned_h, executed
             "measure": {k: meas_doc.get(k) for k in ("compliance", "registration", "layer")},
             "calibration": {k: c.doc.get(k) for k in ("fit", "in_sample", "validation", "calibrate_s")},
             "touchup": {k: tu_doc.get(k) for k in ("before", "after", "executed", "concrete", "passes", "robot", "plan",
-                                                   "target_cm")},
+                                                   "plan_error", "target_cm")},
             "outputs": {k: {"dir": v, "files": sorted(os.listdir(v))} for k, v in d.items()},
             "wall_s": times}
