@@ -259,7 +259,7 @@ def test_demo_loop_on_the_pair(pair, work):
     from planner.compliance import judge_layer
     from planner.measure import MeasureSpec, reference_mask
     from planner.scene_build import find_ground_z
-    from shotsim.goal import Goal
+    from shotsim.goal import Goal, judged_wall
     from shotsim_cli import demo_loop
 
     sim, run_dir = pair["sim"], pair["run"]
@@ -271,7 +271,7 @@ def test_demo_loop_on_the_pair(pair, work):
     sc, spec = sim.scene, MeasureSpec()
     c = sc.face_centroids                                    # the faces measure judges (planner.measure_scans)
     ground = find_ground_z(sc.vertices, sc.faces)
-    judged = ~reference_mask(c, ground, spec)[0] & (c[:, 2] > ground + spec.reference_below_m) & (np.abs(c[:, 1]) <= 0.3)
+    judged = ~reference_mask(c, ground, spec)[0] & judged_wall(c[:, 2], ground) & (np.abs(c[:, 1]) <= 0.3)
     st = judge_layer(Goal.parse("mean>=1cm"), executed, sc.vertices, sc.faces, sc.axis_xz, judged)["stats"]
     require = f"mean>={0.95 * st['mean_cm']:.2f}cm,min>={0.9 * st['m2_min_cm']:.2f}cm/m2"
     lines = []
