@@ -17,15 +17,23 @@ def _steps(out, every=1):
             np.asarray(out.volume)[v][::every])
 
 
-def _kernel(dev, lay, tcp, axis, vol):
-    h = deposit(dev, lay, jnp.asarray(tcp, jnp.float32), jnp.asarray(axis, jnp.float32),
-                jnp.asarray(vol, jnp.float32))
+_DEPOSIT = jax.jit(deposit, static_argnums=1)       # one program per scene and step count, not op by op
+
+
+def _kernel(dev, lay, tcp, axis, vol, pad_to: int = 0):
+    """The culled deposit (nf,) m in mesh order; pad_to: steps padded to that count with the last step at
+    volume 0 (adds exact zeros), so that runs of one scene share a compilation."""
+    pad = max(pad_to - len(tcp), 0)
+    tcp, axis = (np.concatenate([x, np.repeat(x[-1:], pad, 0)]) for x in (tcp, axis))
+    vol = np.concatenate([vol, np.zeros(pad)])
+    h = _DEPOSIT(dev, lay, jnp.asarray(tcp, jnp.float32), jnp.asarray(axis, jnp.float32),
+                 jnp.asarray(vol, jnp.float32))
     return np.asarray(to_mesh_order(dev, h))
 
 
-def _assert_matches_reference(scene, tcp, axis, vol):
+def _assert_matches_reference(scene, tcp, axis, vol, pad_to: int = 0):
     dev, lay = prepare(scene)
-    h = _kernel(dev, lay, tcp, axis, vol)
+    h = _kernel(dev, lay, tcp, axis, vol, pad_to)
     ref = reference.deposit(scene.vertices, scene.faces, tcp, axis, vol)
     assert ref.max() > 0
     bound = tol.heightmap_vs_float64(len(tcp)) * ref.max()
@@ -51,7 +59,9 @@ def test_culled_equals_reference_default_tunnel_zigzag_circles(default_scene, de
 ])
 def test_culled_equals_reference_coarse_tunnel(coarse_scene, traj):
     out = Simulator(coarse_scene).run(traj)
-    _assert_matches_reference(coarse_scene, *_steps(out, every=3))
+    steps = _steps(out, every=3)
+    assert len(steps[0]) <= 1024
+    _assert_matches_reference(coarse_scene, *steps, pad_to=1024)     # both cases: one deposit compilation
 
 
 def test_culled_equals_reference_flat_wall(flat_scene):

@@ -155,7 +155,8 @@ def test_soft_stats_against_hand_computed(sim):
     h = jnp.asarray(rng.uniform(0.0, 0.08, nf).astype(np.float32))
     fy, fz = np.asarray(sim.dev.face_y), np.asarray(sim.dev.face_z)
     spec = ObjectiveSpec(window_eps_m=1e-4, coverage_eps_m=1e-6)
-    st = soft_stats(h, sim.dev.face_y, sim.dev.face_z, sim.scene.ground_z, -0.3, 0.3, spec)
+    st = jax.jit(soft_stats, static_argnums=6)(h, sim.dev.face_y, sim.dev.face_z, sim.scene.ground_z, -0.3, 0.3,
+                                               spec)                  # one program, not op by op
     sel = (np.abs(fy) <= 0.3) & (fz > sim.scene.ground_z + 0.01)
     hh = np.asarray(h)[sel].astype(np.float64)
     # the window's ends are sigmoids of width 1e-4 m (faces within ~1 mm of +-0.3 m count in part: 1e-4),
@@ -164,5 +165,5 @@ def test_soft_stats_against_hand_computed(sim):
     np.testing.assert_allclose(float(st["nstd"]), hh.std() / hh.mean(), rtol=1e-3)
     np.testing.assert_allclose(float(st["coverage"]), 1.0, atol=1e-3)
     tr = Trajectory(path="zigzag-circles", radius=0.1, h_dist=0.4, v_dist=0.2, y0=0.2)
-    lo, hi = section_window(tr.arrays(), path=tr.path)
+    lo, hi = jax.jit(section_window, static_argnames="path")(tr.arrays(), path=tr.path)
     np.testing.assert_allclose([float(lo), float(hi)], [0.2 - 0.534, 0.2 + 0.534], atol=1e-6)

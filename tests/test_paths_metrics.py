@@ -219,7 +219,7 @@ def test_gradients_are_finite(coarse_scene):
         out = simulate_one(sim.dev, a, sim.spec(tr, n_vertices=sh.n_vertices, n_steps=sh.n_steps))
         return out.metrics["mean_cm_2_3"]
 
-    g = jax.grad(f, argnums=(0, 1))(jnp.float32(0.5), jnp.float32(0.35))
+    g = jax.jit(jax.grad(f, argnums=(0, 1)))(jnp.float32(0.5), jnp.float32(0.35))   # one program, not op by op
     assert all(np.isfinite(float(x)) for x in g)
     assert float(g[0]) < 0                          # faster -> thinner
 

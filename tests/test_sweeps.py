@@ -45,12 +45,21 @@ def _rows(out_dir):
     return {r["run_id"]: r for r in t.to_pylist()}
 
 
-def test_sweep_rows_equal_single_simulations(coarse_scene, tmp_path):
+@pytest.fixture(scope="module")
+def small_sweep(coarse_scene, tmp_path_factory):
+    """SMALL swept in this process (one device, 4 sets per batch): {"sim", "defn", "dir", "summary"}; the
+    rows of test_sweep_rows_equal_single_simulations and the one-device side of
+    test_two_forced_cpu_devices_equal_one."""
     sim = Simulator(coarse_scene)
     defn = grid.normalize(SMALL)
-    s = engine.run_grid(sim, defn, str(tmp_path / "sw"), batch_size=4)
+    out = str(tmp_path_factory.mktemp("small-sweep") / "sw")
+    return {"sim": sim, "defn": defn, "dir": out, "summary": engine.run_grid(sim, defn, out, batch_size=4)}
+
+
+def test_sweep_rows_equal_single_simulations(coarse_scene, small_sweep):
+    sim, defn, sw, s = (small_sweep[k] for k in ("sim", "defn", "dir", "summary"))
     assert (s.total, s.computed, s.skipped) == (8, 8, 0)
-    rows = _rows(str(tmp_path / "sw"))
+    rows = _rows(sw)
     assert len(rows) == 8
     model = sim.model_record
     shapes = sim.common_shapes(grid.trajectories(defn))          # one compilation for every single run
@@ -65,13 +74,13 @@ def test_sweep_rows_equal_single_simulations(coarse_scene, tmp_path):
             assert row[name] == pytest.approx(float(out.metrics[name]), rel=rtol, abs=atol), name
         t_proj = float(out.metrics["projection_time_s"])
         assert row["projection_time_s"] == pytest.approx(t_proj, rel=tol.projection_time(t_proj, t.speed, shapes.n_vertices))
-    _assert_lining_columns(sim, defn, rows, str(tmp_path / "sw"))
+    _assert_lining_columns(sim, defn, rows, sw)
     # the same sweep again: nothing to do
-    s2 = engine.run_grid(sim, defn, str(tmp_path / "sw"))
+    s2 = engine.run_grid(sim, defn, sw)
     assert (s2.computed, s2.skipped) == (0, 8)
     # a different definition in the same directory is refused
     with pytest.raises(dataset.SweepDirError, match="different sweep"):
-        engine.run_grid(sim, grid.normalize({**SMALL, "fixed": {"duty": 0.5}}), str(tmp_path / "sw"))
+        engine.run_grid(sim, grid.normalize({**SMALL, "fixed": {"duty": 0.5}}), sw)
 
 
 def _assert_lining_columns(sim, defn, rows, out_dir):
@@ -211,7 +220,7 @@ def test_old_format_dataset_is_refused(coarse_scene, tmp_path):
             lining.setup_for(coarse_scene, grid.trajectories(defn), increment=bad)
 
 
-def test_kill_and_resume(tmp_path):
+def test_kill_and_resume(coarse_scene, tmp_path):
     defn = {"path": "straight-circles", "vary": {"speed": [0.3, 0.4, 0.5], "radius": [0.1, 0.2, 0.3, 0.4],
                                                  "frequency": [2, 4]}}
     n_sets = 24
@@ -233,32 +242,33 @@ def test_kill_and_resume(tmp_path):
             child.kill()
     done_before = len(dataset.done_run_ids(out))
     assert 0 < done_before < n_sets
-    again = _child(defn, out, 2)
-    stdout, stderr = again.communicate(timeout=300)
-    assert again.returncode == 0, stderr[-2000:]
-    summary = [l for l in stdout.splitlines() if l.startswith("summary")][0].split()
-    assert summary[1:] == [str(n_sets), str(done_before), str(n_sets - done_before)]
+    # the resume reads only what the killed process left on disk: in this process (the coarse scene, the
+    # child's), which reuses the suite's compiled kernels instead of starting a third interpreter
+    s = engine.run_grid(Simulator(coarse_scene), grid.normalize(defn), out, batch_size=2)
+    assert (s.total, s.skipped, s.computed) == (n_sets, done_before, n_sets - done_before)
     ids = dataset.read_metrics(out).column("run_id").to_pylist()
     assert len(ids) == n_sets and len(set(ids)) == n_sets
     assert not [n for n in os.listdir(metrics_dir) if not n.endswith(".parquet")]   # no stray partial shards
 
 
-def test_two_forced_cpu_devices_equal_one(coarse_scene, tmp_path):
+def test_two_forced_cpu_devices_equal_one(small_sweep, tmp_path):
+    """SMALL in a child on 2 forced host devices (8 sets per batch: 4 per device) against the same sweep on
+    this process's one device (small_sweep: 4 sets per batch)."""
     from shotsim.lining import face_chart_sy, raster_cell
 
-    results = {}
+    assert jax.local_device_count() == 1
+    results = {1: _rows(small_sweep["dir"])}
+    out = str(tmp_path / "d2")
+    kept = re.sub(r"--xla_force_host_platform_device_count=\S*", "", os.environ.get("XLA_FLAGS", ""))
+    flags = f"{kept} --xla_force_host_platform_device_count=2".strip()
+    p = _child(SMALL, out, 8, {"XLA_FLAGS": flags})           # the suite's and the user's flags kept (the ISA)
+    _, err = p.communicate(timeout=300)
+    assert p.returncode == 0, err[-2000:]
+    results[2] = _rows(out)
     for n_dev in (1, 2):
-        out = str(tmp_path / f"d{n_dev}")
-        kept = re.sub(r"--xla_force_host_platform_device_count=\S*", "", os.environ.get("XLA_FLAGS", ""))
-        flags = f"{kept} --xla_force_host_platform_device_count={n_dev}".strip()
-        p = _child(SMALL, out, 8, {"XLA_FLAGS": flags})       # the suite's and the user's flags kept (the ISA)
-        _, err = p.communicate(timeout=300)
-        assert p.returncode == 0, err[-2000:]
-        results[n_dev] = _rows(out)
-        kinds = {r["device_kind"] for r in results[n_dev].values()}
-        assert kinds == {f"cpu:cpu x{n_dev}"}
+        assert {r["device_kind"] for r in results[n_dev].values()} == {f"cpu:cpu x{n_dev}"}
     assert results[1].keys() == results[2].keys()
-    sim = Simulator(coarse_scene)
+    sim = small_sweep["sim"]
     n_faces, cell_m = sim.layout.n_faces, raster_cell(*face_chart_sy(sim))   # n: a bound
     for rid, a in results[1].items():
         b = results[2][rid]
