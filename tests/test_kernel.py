@@ -80,7 +80,7 @@ def test_static_perpendicular_spray_flat_wall(flat_scene):
     tcp = np.array([[1.5, 0.1, 2.1]])
     axis = np.array([[1.0, 0.0, 0.0]])
     vol = np.array([0.8e-3])
-    h = _kernel(dev, lay, tcp, axis, vol)
+    h = _kernel(dev, lay, tcp, axis, vol, pad_to=120)        # the flat-wall case's compilation (zeros added)
     c = flat_scene.face_centroids
     nozzle = tcp[0] - 1.5 * axis[0]
     d = c - nozzle

@@ -26,11 +26,14 @@ def _sizes(sim, trajs):
     return objective_sizes(sim.measure(trajs), sim.ladder)
 
 
-def _batched_value_and_grad(sim, path, nv, ns, spec=SPEC, n_phases=1, dev=None):
+def _objective(sim, path, nv, ns, spec=SPEC, n_phases=1, dev=None):
     dev = dev if dev is not None else sim.dev
     ss = sim.spec(Trajectory(path=path), n_vertices=nv, n_steps=ns, n_phases=n_phases)
-    f = lambda t: section_objective(dev, t, ss, spec)
-    return jax.jit(jax.vmap(jax.value_and_grad(f, has_aux=True)))
+    return lambda t: section_objective(dev, t, ss, spec)
+
+
+def _batched_value_and_grad(sim, path, nv, ns, spec=SPEC, n_phases=1, dev=None):
+    return jax.jit(jax.vmap(jax.value_and_grad(_objective(sim, path, nv, ns, spec, n_phases, dev), has_aux=True)))
 
 
 def _f64(tree):
@@ -79,18 +82,22 @@ def test_gradient_matches_central_differences_float64(sim, path):
                     batch.append(dataclasses.replace(p, **{k: getattr(p, k) + m * step}))
                 where.append((p, k, step))
         nv, ns = _sizes(sim, batch)
-        f = _batched_value_and_grad(sim, path, nv, ns, dev=_f64(sim.dev))
-        (J, aux), g = f(_f64_arrays(batch))
+        # the differences need only values: the reverse pass runs at the points alone (its run time is ~10x
+        # the value's per row), the values of the whole batch come from the value-only program
+        f64_dev = _f64(sim.dev)
+        J, aux = jax.jit(jax.vmap(_objective(sim, path, nv, ns, dev=f64_dev)))(_f64_arrays(batch))
         J = np.asarray(J)
         assert J.dtype == np.float64 and np.isfinite(J).all()
-        checked, rows = 0, []
         stride = 1 + 4 * len(names)
+        (Jg, _), g = _batched_value_and_grad(sim, path, nv, ns, dev=f64_dev)(_f64_arrays(batch[::stride]))
+        assert np.asarray(Jg) == pytest.approx(J[::stride], rel=1e-12)     # the same objective, with its gradient
+        checked, rows = 0, []
         for n, (p, k, step) in enumerate(where):
             i0 = (n // len(names)) * stride
             j = i0 + 1 + 4 * (n % len(names))
             fd1 = (J[j] - J[j + 1]) / (2 * step)
             fd2 = (J[j + 2] - J[j + 3]) / (4 * step)
-            ad = float(np.asarray(getattr(g, k))[i0])
+            ad = float(np.asarray(getattr(g, k))[i0 // stride])
             well = abs(fd1 - fd2) <= 1e-4 * abs(fd1) and abs(fd1) > 1e-6
             rows.append((k, ad, fd1, fd2, well))
             if well:
