@@ -36,14 +36,35 @@ def _cfg(**kw):
                            objective_kind=objective, **kw)
 
 
-def test_grad_sweep_end_to_end_and_resume(sim, tmp_path):
-    from shotsim import Trajectory
-    from sweeps import dataset, grad
+@pytest.fixture(scope="module")
+def grad_run(sim, tmp_path_factory):
+    """One section-objective grad sweep (2 starts x 3 adam steps) with the Optimiser it built captured:
+    {"cfg", "starts", "out", "summary", "opt"}; the end-to-end test's sweep, and the no-recompilation test
+    reruns that very Optimiser (no new trace of the step)."""
+    from sweeps import grad
 
     cfg = _cfg()
     starts = np.array([[0.45, 0.3, 2.0, 0.5], [0.35, 0.2, 3.0, 0.5]])
-    out = str(tmp_path / "g")
-    s = grad.run_grad(sim, cfg, starts, out)
+    out = str(tmp_path_factory.mktemp("grad") / "g")
+    made = []
+    make = grad.GradConfig.make_optimiser
+
+    def spy(self, sim):
+        made.append(make(self, sim))
+        return made[-1]
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(grad.GradConfig, "make_optimiser", spy)
+        s = grad.run_grad(sim, cfg, starts, out)
+    assert len(made) == 1
+    return {"cfg": cfg, "starts": starts, "out": out, "summary": s, "opt": made[0]}
+
+
+def test_grad_sweep_end_to_end_and_resume(sim, grad_run):
+    from shotsim import Trajectory
+    from sweeps import dataset, grad
+
+    cfg, starts, out, s = (grad_run[k] for k in ("cfg", "starts", "out", "summary"))
     assert (s.starts, s.optimised, s.evaluated) == (2, 2, len({r for r in grad.done_starts(out).values()
                                                                    for r in [r["run_id"]]}))
     assert s.simulations == 2 * 2 * cfg.steps + s.evaluated
@@ -52,6 +73,9 @@ def test_grad_sweep_end_to_end_and_resume(sim, tmp_path):
     rows = {r["run_id"]: r for r in dataset.read_metrics(out).to_pylist()}
     schema = pq.read_schema(os.path.join(out, "metrics", os.listdir(os.path.join(out, "metrics"))[0]))
     assert schema.names == dataset.metrics_schema().names             # same schema as a grid row
+    ends = {r["run_id"]: Trajectory(path=cfg.path, **dict(FIXED), **{n: r["end_" + n] for n in cfg.names})
+            for r in side}
+    shapes = sim.common_shapes(list(ends.values()))   # the sizes of the 2 starts' batch: no new sizing pass
     for r in side:
         assert len(r["objective_trace"]) == cfg.steps
         assert r["objective_final"] == pytest.approx(min(r["objective_trace"]))
@@ -59,8 +83,7 @@ def test_grad_sweep_end_to_end_and_resume(sim, tmp_path):
         for n, lo, hi in cfg.box:
             assert lo <= r["end_" + n] <= hi                            # box constraints hold
         # the final row is the exact kernel at the end point
-        t = Trajectory(path=cfg.path, **dict(FIXED), **{n: r["end_" + n] for n in cfg.names})
-        res = sim.run(t)
+        res = sim.run(ends[r["run_id"]], shapes)
         m, row = res.metrics, rows[r["run_id"]]
         bounds = tol.section_tolerances(m, np.asarray(res.heightmap), int(res.n_steps), sim.dev.face_y,
                                         sim.dev.face_z, sim.scene.ground_z)
@@ -131,15 +154,14 @@ def test_final_rows_keep_the_optimised_increment_for_least_concrete(sim):
     assert {0.37, 0.52} <= set(one[0][2].increments) and len(one[0][2].increments) > 2
 
 
-def test_no_recompile_for_new_values_and_box_reparametrisation(sim):
-    from sweeps import grad
-
-    opt = grad.Optimiser(sim, _cfg(steps=2))
+def test_no_recompile_for_new_values_and_box_reparametrisation(grad_run):
+    opt = grad_run["opt"]                         # the sweep's Optimiser: its step was traced once there
+    assert opt.traces == 1
     a = opt.run(np.array([[0.45, 0.3, 2.0, 0.5], [0.4, 0.25, 2.5, 0.5]]))
     sizes = opt.sizes
     b = opt.run(np.array([[0.46, 0.31, 2.1, 0.5], [0.41, 0.24, 2.4, 0.5]]))
     assert opt.sizes == sizes
-    assert opt.traces == 1                        # one compilation serves new values
+    assert opt.traces == 1                        # one compilation serves the sweep's and new values
     assert not np.allclose(a["trace"], b["trace"])
     # sigmoid box: any u maps inside the box, and the start maps back to itself
     P = np.asarray(opt.params_of(np.array([[-50.0, 0.0, 50.0, 0.0]], np.float32)))
