@@ -253,18 +253,22 @@ def test_kill_and_resume(coarse_scene, tmp_path):
 
 def test_two_forced_cpu_devices_equal_one(small_sweep, tmp_path):
     """SMALL in a child on 2 forced host devices (8 sets per batch: 4 per device) against the same sweep on
-    this process's one device (small_sweep: 4 sets per batch)."""
+    one device: this process's (small_sweep, 4 sets per batch) when it has one CPU device, else a child's."""
     from shotsim.lining import face_chart_sy, raster_cell
 
-    assert jax.local_device_count() == 1
-    results = {1: _rows(small_sweep["dir"])}
-    out = str(tmp_path / "d2")
-    kept = re.sub(r"--xla_force_host_platform_device_count=\S*", "", os.environ.get("XLA_FLAGS", ""))
-    flags = f"{kept} --xla_force_host_platform_device_count=2".strip()
-    p = _child(SMALL, out, 8, {"XLA_FLAGS": flags})           # the suite's and the user's flags kept (the ISA)
-    _, err = p.communicate(timeout=300)
-    assert p.returncode == 0, err[-2000:]
-    results[2] = _rows(out)
+    results = {}
+    if jax.local_device_count() == 1 and jax.devices()[0].platform == "cpu":
+        results[1] = _rows(small_sweep["dir"])
+    for n_dev in (1, 2):
+        if n_dev in results:
+            continue
+        out = str(tmp_path / f"d{n_dev}")
+        kept = re.sub(r"--xla_force_host_platform_device_count=\S*", "", os.environ.get("XLA_FLAGS", ""))
+        flags = f"{kept} --xla_force_host_platform_device_count={n_dev}".strip()
+        p = _child(SMALL, out, 8, {"XLA_FLAGS": flags})       # the suite's and the user's flags kept (the ISA)
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err[-2000:]
+        results[n_dev] = _rows(out)
     for n_dev in (1, 2):
         assert {r["device_kind"] for r in results[n_dev].values()} == {f"cpu:cpu x{n_dev}"}
     assert results[1].keys() == results[2].keys()
