@@ -9,8 +9,14 @@
 3. Transits (spray and pump off): after a pass the robot holds its last pose while the car moves to the next
    pass's position (that pose checked for collisions every TRANSIT_CAR_STEP_M of the car's way), then makes a
    joint move to the next pass's first pose (its joint samples, at most TRANSIT_STEP_RAD apart, checked at the
-   new car position). When that collides, the move goes through a corner of joint space (some joints moved
-   first: TRANSIT_CORNERS), a via written into the plan; none free raises TransitError.
+   new car position). When that collides, the transit tries via routes (transit_routes), each checked the same
+   way leg by leg: a corner of joint space (some joints moved first: TRANSIT_CORNERS); then, for each standoff
+   of TRANSIT_RETRACT_M, the nozzle retracted from the wall along its spray axis (IK of the last pose moved
+   back, nearest solution), a joint move to the next pass's first pose retracted alike, and the approach,
+   the two retracted poses joined directly, through a corner, through the arm's zero pose (upper arm up,
+   forearm along the tunnel) or through the joint-space midpoint with the wrist folded; then those two safe
+   poses alone. The first free route's vias are written into the plan (run before the car moves, spray off,
+   as joint moves); none free raises TransitError.
 4. The plan: planner.export.plan_dict with the per-pass speeds as per-section constant speed factors (the
    trajectory's speed is the fastest pass's, each section's knots (k, k) with k = its speed over it), the pump
    continuous while spraying (duty 1) and the flow following the TCP speed (RAPID TriggSpeed), so that
@@ -29,6 +35,10 @@ TRANSIT_CAR_STEP_M = 0.25
 TRANSIT_STEP_RAD = 0.02
 # joints moved first on a transit that collides as one joint move (indices, 0-based), in this order
 TRANSIT_CORNERS = ((0,), (1, 2), (1,), (2,), (0, 1, 2), (3, 4, 5))
+# standoffs (m) the nozzle retracts from the wall along its spray axis before a via route, in this order
+TRANSIT_RETRACT_M = (0.3, 0.6)
+# wrist bend (joint 5, rad) of the folded intermediate pose
+TRANSIT_FOLD_RAD = 1.2
 
 
 class TransitError(NoSolution):
@@ -79,42 +89,97 @@ def _joint_samples(qa, qb, step_rad: float = TRANSIT_STEP_RAD) -> np.ndarray:
     return qa + (qb - qa) * np.linspace(0.0, 1.0, n + 1)[:, None]
 
 
-def _transit(q_last, q_next, collide_here, collide_there, car_from: float, car_to: float, world_at, what: str):
+def _retracted(robot, flange_T_tcp, q, back_m: float):
+    """(6,) rad: the IK solution nearest q (largest joint change least) of q's TCP pose moved back_m (m) against
+    its spray axis (the tool's z), or None where that pose is out of reach."""
+    from planner.ik import ik_all
+
+    T = robot.base_T_tcp(q, flange_T_tcp)
+    T[:3, 3] -= back_m * T[:3, 2]
+    r = ik_all(robot, T @ np.linalg.inv(flange_T_tcp))
+    if not r.valid[0].any():
+        return None
+    sol = r.q[0][r.valid[0]]
+    return sol[np.argmin(np.max(np.abs(sol - q), axis=1))].copy()
+
+
+def _park(robot, qa, qb) -> list:
+    """The safe intermediate poses of a transit between qa and qb (6,) rad: the arm's zero pose (upper arm up,
+    forearm along the tunnel) and the joint-space midpoint with the wrist folded (TRANSIT_FOLD_RAD), each
+    within the joint limits."""
+    mid = 0.5 * (qa + qb)
+    mid[3], mid[4] = 0.0, TRANSIT_FOLD_RAD
+    return [np.clip(q, robot.q_lower, robot.q_upper) for q in (np.zeros(6), mid)]
+
+
+def _corner(qa, qb, joints) -> np.ndarray:
+    qc = qa.copy()
+    qc[list(joints)] = qb[list(joints)]
+    return qc
+
+
+def transit_routes(q_last, q_next, robot=None, flange_T_tcp=None):
+    """The via lists [[(6,) rad]] a transit from q_last to q_next tries, in order (module doc, step 3): the
+    direct joint move, each corner of TRANSIT_CORNERS, then (with robot and flange_T_tcp) for each standoff
+    of TRANSIT_RETRACT_M the retract from the wall along the spray axis and the approach to q_next's, joined
+    directly, through a corner, or through a safe intermediate pose (_park); and the safe poses alone."""
+    yield []
+    for c in TRANSIT_CORNERS:
+        yield [_corner(q_last, q_next, c)]
+    if robot is None:
+        return
+    for back in TRANSIT_RETRACT_M:
+        ra, rb = _retracted(robot, flange_T_tcp, q_last, back), _retracted(robot, flange_T_tcp, q_next, back)
+        if ra is None or rb is None:
+            continue
+        yield [ra, rb]
+        for c in TRANSIT_CORNERS:
+            yield [ra, _corner(ra, rb, c), rb]
+        for qp in _park(robot, ra, rb):
+            yield [ra, qp, rb]
+    for qp in _park(robot, q_last, q_next):
+        yield [qp]
+
+
+def _route_free(q_last, q_next, vias, collide_here, collide_there, car_from, car_to, world_at):
+    """(free, checked) of one route: the joint samples of q_last -> vias... at car_from, the last pose held at
+    every TRANSIT_CAR_STEP_M of the car's way, the joint samples of the move to q_next at car_to."""
+    pts, checked = [q_last] + list(vias), 0
+    for qa, qb in zip(pts[:-1], pts[1:]):
+        s = _joint_samples(qa, qb)
+        checked += len(s)
+        if collide_here(s).any():
+            return False, checked
+    if abs(car_to - car_from) > 1e-9:
+        n = max(int(np.ceil(abs(car_to - car_from) / TRANSIT_CAR_STEP_M)), 1)
+        for y in np.linspace(car_from, car_to, n + 1)[1:-1]:
+            checked += 1
+            if world_at(float(y))(pts[-1][None])[0]:
+                return False, checked
+    s = _joint_samples(pts[-1], q_next)
+    return not collide_there(s).any(), checked + len(s)
+
+
+def _transit(q_last, q_next, collide_here, collide_there, car_from: float, car_to: float, world_at, what: str,
+             robot=None, flange_T_tcp=None):
     """(vias [(6,) rad], checked) of the transit from q_last (car at car_from) to q_next (car at car_to):
-    step 3 of the module doc. collide_*: (n, 6) -> (n,) bool at the two car positions (None: unchecked);
-    world_at(car_y): the collision function at a car position between them."""
-    checked = 0
-    for corner in (None,) + TRANSIT_CORNERS:
-        vias = []
-        if corner is not None:
-            qc = q_last.copy()
-            qc[list(corner)] = q_next[list(corner)]
-            if np.allclose(qc, q_last) or np.allclose(qc, q_next):
-                continue
-            vias = [qc]
-        hold = vias[-1] if vias else q_last
-        legs = [(q_last, vias[0], collide_here)] if vias else []
-        ok = True
-        if collide_here is not None:
-            for qa, qb, fn in legs:
-                s = _joint_samples(qa, qb)
-                checked += len(s)
-                ok = ok and not fn(s).any()
-            if ok and abs(car_to - car_from) > 1e-9:
-                n = max(int(np.ceil(abs(car_to - car_from) / TRANSIT_CAR_STEP_M)), 1)
-                for y in np.linspace(car_from, car_to, n + 1)[1:-1]:
-                    checked += 1
-                    if world_at(float(y))(hold[None])[0]:
-                        ok = False
-                        break
-            if ok:
-                s = _joint_samples(hold, q_next)
-                checked += len(s)
-                ok = not collide_there(s).any()
+    step 3 of the module doc, the first free route of transit_routes. collide_*: (n, 6) -> (n,) bool at the
+    two car positions (None: unchecked, the direct move); world_at(car_y): the collision function at a car
+    position between them."""
+    if collide_here is None:
+        return [], 0
+    checked, tried = 0, 0
+    for vias in transit_routes(q_last, q_next, robot, flange_T_tcp):
+        pts = [q_last] + vias + [q_next]
+        if any(np.allclose(a, b) for a, b in zip(pts[:-1], pts[1:])) and vias:
+            continue                                              # a degenerate via: another route's
+        tried += 1
+        ok, n = _route_free(q_last, q_next, vias, collide_here, collide_there, car_from, car_to, world_at)
+        checked += n
         if ok:
-            return vias, checked
+            return [np.asarray(v, float) for v in vias], checked
     raise TransitError(f"no collision-free transit {what} (car from y {car_from:.3f} to {car_to:.3f} m): the direct "
-                       "joint move and every corner tried collide")
+                       f"joint move and every via route tried ({tried}) collide")
 
 
 def plan_touchup(scene, passes, *, robot: str = "irb6700", flow_lps: float = 4.0, collisions: bool = True,
@@ -151,7 +216,7 @@ def plan_touchup(scene, passes, *, robot: str = "irb6700", flow_lps: float = 4.0
         a, b = sections[k], sections[k + 1]
         vias, checked = _transit(np.asarray(a.q[-1], float), np.asarray(b.q[0], float), world_at(a.car_y),
                                  world_at(b.car_y), a.car_y, b.car_y, world_at,
-                                 f"from pass {k} to pass {k + 1}")
+                                 f"from pass {k} to pass {k + 1}", rob, cell0.flange_T_tcp)
         if vias:
             leave[k] = vias
         transits.append({"from": k, "to": k + 1, "car_move_m": float(b.car_y - a.car_y), "checked": int(checked),

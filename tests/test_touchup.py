@@ -286,3 +286,62 @@ def test_transit_goes_round_what_the_direct_move_hits():
     assert tg[i]["via"] and not tg[i]["spray"] and tg[i]["motion"] == "joint" and tg[i]["section"] == 0
     assert all(t["section"] == 0 for t in tg[:i + 1]) and tg[-1]["section"] == 1
     assert np.max(np.abs(np.diff(j, axis=0))) <= MAX_VIA_STEP_RAD + 1e-12
+
+
+def test_transit_retracts_where_no_corner_is_free(coarse_scene):
+    """A transit across the tunnel (the nozzle at one wall, then at the other, the car still) with the real
+    collision world: the direct joint move and every corner of joint space hit something, so the transit
+    retracts the nozzle from the wall along its spray axis and goes through a via route; the route found is
+    collision-free by an independent planner.collision check of its legs sampled every 5 mrad (four times
+    finer than the transit's own), the retract moves the TCP back along the spray axis, and the plan's
+    targets (execution_targets' leave) replay it with the spray off and no joint step over the via bound."""
+    import trimesh
+
+    from planner.cell import default_cell
+    from planner.collision import CollisionWorld
+    from planner.export import MAX_VIA_STEP_RAD, execution_targets
+    from planner.plan import SectionPlan
+    from planner.robot import load_robot
+    from planner.touchup_plan import TRANSIT_CORNERS, TRANSIT_RETRACT_M, TransitError, _transit
+
+    robot, cell = load_robot("irb6700"), default_cell("irb6700")
+    mesh = trimesh.Trimesh(coarse_scene.vertices, coarse_scene.faces, process=False)
+    hits = CollisionWorld(robot, cell, mesh, car_y=0.0).in_collision
+    qa = np.array([1.4826, 1.1192, 0.2979, -3.229, 1.5511, -6.2697])     # spraying the left wall
+    qb = np.array([-1.4064, 0.9312, 0.2631, 3.4601, 0.3509, 2.9656])     # the right wall's first pose
+
+    def dense(q0, q1, step=0.005):
+        n = max(int(np.ceil(np.max(np.abs(q1 - q0)) / step)), 1)
+        return q0 + (q1 - q0) * np.linspace(0.0, 1.0, n + 1)[:, None]
+
+    assert not hits(np.stack([qa, qb])).any() and hits(dense(qa, qb)).any()          # the direct move collides
+    for c in TRANSIT_CORNERS:                                                        # and so does every corner
+        qc = qa.copy()
+        qc[list(c)] = qb[list(c)]
+        assert hits(dense(qa, qc)).any() or hits(dense(qc, qb)).any(), c
+    with pytest.raises(TransitError):                                                # the corners alone: none
+        _transit(qa, qb, hits, hits, 0.0, 0.0, lambda y: hits, "a to b")
+    vias, checked = _transit(qa, qb, hits, hits, 0.0, 0.0, lambda y: hits, "a to b", robot, cell.flange_T_tcp)
+    assert 2 <= len(vias) <= 3 and checked > 1000
+    pts = [qa] + vias + [qb]
+    for q0, q1 in zip(pts[:-1], pts[1:]):
+        assert robot.in_limits(q1) and not hits(dense(q0, q1)).any()
+    Ta, Tr = robot.base_T_tcp(qa, cell.flange_T_tcp), robot.base_T_tcp(vias[0], cell.flange_T_tcp)
+    back = Ta[:3, 3] - Tr[:3, 3]
+    assert np.allclose(Tr[:3, :3], Ta[:3, :3], atol=1e-8)                           # the same orientation,
+    assert np.linalg.norm(back) in [pytest.approx(d, abs=1e-8) for d in TRANSIT_RETRACT_M]
+    assert np.allclose(back, np.linalg.norm(back) * Ta[:3, 2], atol=1e-8)          # back along the spray axis
+    Tb, Trb = robot.base_T_tcp(qb, cell.flange_T_tcp), robot.base_T_tcp(vias[-1], cell.flange_T_tcp)
+    assert np.allclose(Tb[:3, 3] - Trb[:3, 3], np.linalg.norm(back) * Tb[:3, 2], atol=1e-8)   # approach alike
+
+    T = np.tile(np.eye(4), (1, 1, 1))
+    secs = [SectionPlan(k, 0.0, 0.0, cell.W_T_base(0.0), T, q[None], (), np.array(["none"]), np.zeros((0, 3)),
+                        None) for k, q in enumerate((qa, qb))]
+    tg = execution_targets(secs, speed=0.3, robot=robot, flange_T_tcp=cell.flange_T_tcp, leave={0: vias})
+    j = np.array([t["joints"] for t in tg])
+    assert np.allclose(j[0], qa) and np.allclose(j[-1], qb) and tg[-1]["section"] == 1
+    for v in vias:
+        i = next(i for i, t in enumerate(tg) if np.allclose(t["joints"], v))
+        assert tg[i]["via"] and not tg[i]["spray"] and tg[i]["motion"] == "joint" and tg[i]["section"] == 0
+    assert np.max(np.abs(np.diff(j, axis=0))) <= MAX_VIA_STEP_RAD + 1e-12
+    assert not hits(j).any()
