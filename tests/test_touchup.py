@@ -6,7 +6,8 @@ patches on opposite walls at different chainages, the command's one plan (plan.j
 through robot_link's reader and joints.csv, RAPID as the controller reads it (tests/rapid_check.py), every
 target and every transit move (car travel, joint moves with the spray off) reachable and collision-free by an
 independent check with planner.collision, executed by the robot emulator over a real socket, the executed layer
-passing bane-nor. Bad input (no minimum, a requirement no touch-up meets, no mesh, a measured layer that does not
+passing bane-nor. A transit across the tunnel where the direct joint move and every corner collide goes through a
+retract along the spray axis and a via route, collision-free by an independent check. Bad input (no minimum, a requirement no touch-up meets, no mesh, a measured layer that does not
 match its mesh) gets one line and exit 2."""
 from __future__ import annotations
 
