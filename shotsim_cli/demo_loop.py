@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-SITE_REQUIRE = "mean>=4.5cm,min>=3cm/m2"   # the demo plans to 5 ± 0.5 cm; the site asks this of the sprayed layer
+SITE_REQUIRE = "mean>=4.5cm,min>=4.4cm/m2"   # the demo plans to 5 ± 0.5 cm; the site asks this of the sprayed layer
 TRUE_PARAMS = {"efficiency": 0.88, "spread": 1.1, "rebound_concrete": 0.05}
 SCAN = {"spacing_m": 0.015, "noise_mm": 3.0, "outliers": 0.02, "seed": 11}    # scan synth's flags
 FOLDS = None                 # calibrate --no-validate: the hold-out fits would double the step's time
