@@ -492,7 +492,8 @@ def _check_demo_loop(s: dict, lead: str) -> None:
     measured layer is the stand-in's within 1 mm per m² at p95 and the calibrated prediction the measured
     layer's within 2 mm (the default model's misses it by more); every fitted parameter the stand-in differs
     in lies closer to it than the default, the others within 0.01 of it; after the touch-up the predicted layer
-    passes the requirement, as does its plan as executed and the stand-in's with the executed plan; the ledger of both passes balances,
+    passes the requirement (which the default prediction meets and the measured layer misses), as does its plan
+    as executed (collision-checked) and the stand-in's with the executed plan; the ledger of both passes balances,
     pass 1 pumps what the executed log pumped; the lead shows every stage, the parameters and the ledger."""
     from shotsim_cli import demo_loop
 
@@ -514,9 +515,12 @@ def _check_demo_loop(s: dict, lead: str) -> None:
     assert after["passes"] and after_executed["passes"] and after_true["passes"], lp["stages"]
     led = lp["ledger"]
     assert led["pass 1, calibrated"]["pumped_m3"] == pytest.approx(s["ledger"]["executed"]["pumped_m3"], rel=1e-6)
-    if not measured["passes"]:                       # a touch-up was needed: its passes in the ledger
-        assert lp["touchup"]["passes"] and {"touch-up, calibrated", "touch-up, stand-in"} <= set(led)
-        assert after["concrete_m3_per_m"] > measured["concrete_m3_per_m"]
+    # the site's requirement is one the default prediction meets and the stand-in misses: a touch-up is needed,
+    # its passes are in the ledger, and its plan is collision-checked (no fallback)
+    assert executed["passes"] and not measured["passes"], lp["stages"]
+    assert lp["touchup"]["passes"] and {"touch-up, calibrated", "touch-up, stand-in"} <= set(led)
+    assert after["concrete_m3_per_m"] > measured["concrete_m3_per_m"]
+    assert lp["touchup"].get("plan_error") is None, lp["touchup"].get("plan_error")
     for v in led.values():
         assert abs(v["balance"]) < 1e-6
     assert "The site's loop" in lead and "is a stand-in" in lead and "The concrete ledger of both passes" in lead
