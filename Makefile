@@ -10,9 +10,9 @@ TEST_STAMP := $(VENV)/.installed-test
 .PHONY: demo test test-isa bench rapid-check clean
 
 # The installer is uv (from PyPI, into the venv by pip): it resolves the same versions as pip from
-# pyproject.toml and installs them in ~7 s against pip's ~40 s (BENCHMARKS.md "Test suite"); modules are
-# byte-compiled on first import instead of at install time.
-UV := $(BIN)/uv pip install --quiet --python $(BIN)/python
+# pyproject.toml and installs and byte-compiles them on every core (pip compiles on one); without the
+# byte-compiling, the suite's first processes (Ray's workers, the CLI's children) would pay it instead.
+UV := $(BIN)/uv pip install --quiet --compile-bytecode --python $(BIN)/python
 
 $(DEMO_STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
