@@ -31,6 +31,9 @@ import numpy as np
 
 from planner.search import NoSolution
 
+# cost (rad of joint travel) of a reconfiguration break inside a pass, as the demo's plans use (only where no
+# linear move exists; results.executable.BREAK_PENALTY)
+BREAK_PENALTY = 100.0
 TRANSIT_CAR_STEP_M = 0.25
 TRANSIT_STEP_RAD = 0.02
 # joints moved first on a transit that collides as one joint move (indices, 0-based), in this order
@@ -183,9 +186,12 @@ def _transit(q_last, q_next, collide_here, collide_there, car_from: float, car_t
 
 
 def plan_touchup(scene, passes, *, robot: str = "irb6700", flow_lps: float = 4.0, collisions: bool = True,
-                 lookahead_m: float | None = None, timings: dict | None = None) -> TouchupPlan:
+                 lookahead_m: float | None = None, timings: dict | None = None,
+                 breaks: float | None = BREAK_PENALTY) -> TouchupPlan:
     """The touch-up plan of passes [planner.touchup.Pass] on scene (module doc, steps 1-3); lookahead_m: the
-    controller's look-ahead (m) the slow-downs are read with (planner.speed_limits; None: unbounded). Raises
+    controller's look-ahead (m) the slow-downs are read with (planner.speed_limits; None: unbounded); breaks:
+    the penalty of a reconfiguration break inside a pass (a joint move with the spray off, only where no linear
+    move exists: planner.plan.PlanOptions; None: none allowed). Raises
     planner.search.NoSolution (one line) when a pass has no joint path, TransitError when two passes cannot be
     joined, ValueError without passes."""
     from planner.cell import load_cell
@@ -202,7 +208,7 @@ def plan_touchup(scene, passes, *, robot: str = "irb6700", flow_lps: float = 4.0
     car_ys = [car_for(cell, p) for p in order]
     speeds = np.array([p.speed_mps for p in order], np.float64)
     cell0 = dataclasses.replace(cell, car_y=car_ys[0])
-    options = PlanOptions(collisions=collisions, lookahead_m=lookahead_m)
+    options = PlanOptions(collisions=collisions, lookahead_m=lookahead_m, breaks=breaks)
     sections = plan_paths(scene, paths, car_ys, rob, cell0, options, speeds=speeds, timings=timings)
     worlds = {}
 
