@@ -78,3 +78,18 @@ def write_measured_dir(d, scene, thickness, sigma):
                              "flag": ["measured"] * nf}), d / "thickness.parquet")
     trimesh.Trimesh(scene.vertices, scene.faces, process=False).export(d / "mesh.ply")
     return d
+
+
+@contextlib.contextmanager
+def optimisers_made(cls):
+    """The optimisers that cls.make_optimiser (a sweep config class) builds inside the block: a list filled as
+    they are made, for the no-recompile checks that reuse a sweep's own optimiser."""
+    made, make = [], cls.make_optimiser
+
+    def spy(self, sim):
+        made.append(make(self, sim))
+        return made[-1]
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(cls, "make_optimiser", spy)
+        yield made

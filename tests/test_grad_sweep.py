@@ -14,7 +14,7 @@ import pytest
 
 import tolerances as tol
 
-from cli_util import assert_one_error_line, cache, call, coarse_mesh, work  # noqa: F401 (fixtures)
+from cli_util import assert_one_error_line, cache, call, coarse_mesh, optimisers_made, work  # noqa: F401 (fixtures)
 
 FIXED = (("dt", 1.0), ("points_per_circle", 8))
 BOX = {"speed": (0.3, 0.5), "radius": (0.1, 0.4), "frequency": (1.0, 4.0), "z_start": (0.3, 0.7)}
@@ -46,15 +46,7 @@ def grad_run(sim, tmp_path_factory):
     cfg = _cfg()
     starts = np.array([[0.45, 0.3, 2.0, 0.5], [0.35, 0.2, 3.0, 0.5]])
     out = str(tmp_path_factory.mktemp("grad") / "g")
-    made = []
-    make = grad.GradConfig.make_optimiser
-
-    def spy(self, sim):
-        made.append(make(self, sim))
-        return made[-1]
-
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(grad.GradConfig, "make_optimiser", spy)
+    with optimisers_made(grad.GradConfig) as made:
         s = grad.run_grad(sim, cfg, starts, out)
     assert len(made) == 1
     return {"cfg": cfg, "starts": starts, "out": out, "summary": s, "opt": made[0]}

@@ -25,7 +25,7 @@ import pytest
 
 import tolerances as tol
 
-from cli_util import assert_one_error_line, cache, call, coarse_mesh, work  # noqa: F401 (fixtures)
+from cli_util import assert_one_error_line, cache, call, coarse_mesh, optimisers_made, work  # noqa: F401 (fixtures)
 
 GOAL = ["--target-mean-cm", 2, "--tol-cm", 0.6, "--min-coverage", 0.8]
 BOX = ["--box", "speed=0.3:0.5", "--box", "radius=0.1:0.4", "--box", "frequency=1:4"]
@@ -76,15 +76,7 @@ def sched(coarse_mesh, work, grid_dir):
     out = work / "sched"
     argv = (["sweep", "schedule", "--from", grid_dir, "--mesh", mesh, "--knots", 3, "--pump-sync", "--limits", "box",
              "--starts", 2, "--steps", 2, "--out", out] + GOAL + BOX)
-    made = []
-    make = sch.ScheduleConfig.make_optimiser
-
-    def spy(self, sim):
-        made.append(make(self, sim))
-        return made[-1]
-
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(sch.ScheduleConfig, "make_optimiser", spy)
+    with optimisers_made(sch.ScheduleConfig) as made:
         rc, so, se = call(argv + ["-q"])
     assert rc == 0, se
     assert len(made) == 1
