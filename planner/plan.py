@@ -16,6 +16,10 @@ import numpy as np
 
 from planner.reach import beyond_reach
 from planner.search import NoSolution
+
+# cost (rad of joint travel) of a reconfiguration break where the demo's and the touch-up's plans allow them
+# (only where no linear move exists)
+BREAK_PENALTY = 100.0
 from shotsim.errors import InputError
 
 log = logging.getLogger(__name__)

@@ -29,11 +29,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from planner.plan import BREAK_PENALTY
 from planner.search import NoSolution
 
-# cost (rad of joint travel) of a reconfiguration break inside a pass, as the demo's plans use (only where no
-# linear move exists; results.executable.BREAK_PENALTY)
-BREAK_PENALTY = 100.0
 TRANSIT_CAR_STEP_M = 0.25
 TRANSIT_STEP_RAD = 0.02
 # joints moved first on a transit that collides as one joint move (indices, 0-based), in this order

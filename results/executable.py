@@ -21,6 +21,8 @@ import time
 import numpy as np
 import pyarrow as pa
 
+from planner.plan import BREAK_PENALTY
+
 from results import analysis
 from results.analysis import NoMatchError
 from shotsim.errors import InputError
@@ -29,7 +31,6 @@ from shotsim.lining import (advance_m_per_min, choose_increment, default_increme
 from shotsim.metrics import METRIC_NAMES, nested
 
 LINING_KEYS = ("mean_cm", "std_cm", "nstd", "max_cm", "coverage")
-BREAK_PENALTY = 100.0        # cost (rad of joint travel) of a reconfiguration break: only where no linear move exists
 
 
 def controller_lookahead_m() -> float:
