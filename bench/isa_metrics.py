@@ -8,7 +8,7 @@ contraction, reduction order); the section and lining metrics must follow the he
 
 The set (default: the best Table 1 row by the lining goal, straight-circles v 0.45 m/s, r 0.1 m, λ 6 /m, on the
 built-in default tunnel) is simulated in each child (`Simulator.run`), its lining taken as `shotsim simulate`
-takes it (`sweeps.lining.section_lining`, the increment chosen for the default goal). Prints per code generation
+takes it (`shotsim.lining.section_lining`, the increment chosen for the default goal). Prints per code generation
 the heightmap's largest difference from the native one (relative to its max), coverage_2_3, nstd, mean_cm,
 section_width_m and the lining columns, and for contrast coverage_2_3 and section_width_m by the former
 definition (section bounds and coverage from h > 0, hard part ends: `old_section_metrics`, float64 on the same
@@ -44,7 +44,7 @@ sys.path.insert(0, sys.argv[1])
 from _common import load_bench_scene
 from isa_metrics import SAMPLE_KEYS, old_section_metrics
 from shotsim import Simulator, Trajectory
-from sweeps.lining import section_lining
+from shotsim.lining import section_lining
 sim = Simulator(load_bench_scene(sys.argv[2] or None))
 traj = Trajectory(**json.loads(sys.argv[3])).validate()
 out = sim.run(traj)
