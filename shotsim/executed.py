@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from shotsim.errors import InputError
-from shotsim.flow import LITRE, interval_volume
+from shotsim.flow import LITRE, host_interval_volume
 from shotsim.flow_follow import pump_clock
 from shotsim.kernel import deposit
 from shotsim.metrics import section_bounds, section_metrics
@@ -90,8 +90,8 @@ def executed_steps(t, tcp, axis, spray, *, dt: float, period: float, duty: float
         live &= np.asarray(pump, bool)[row]
         vol = flow_high * LITRE * (tb - ta)
     else:
-        vol = np.asarray(interval_volume(jnp.asarray(ta), jnp.asarray(tb), period=period, duty=duty,
-                                         flow_high=flow_high, phase=phase), np.float64)
+        vol = np.asarray(host_interval_volume(ta, tb, period=period, duty=duty, flow_high=flow_high, phase=phase),
+                         np.float64)
     k = np.minimum(((0.5 * (a + b) - t_on) / dt).astype(np.int64), K - 1)
     volume = np.zeros(K)
     np.add.at(volume, k, np.where(live, vol, 0.0))

@@ -7,7 +7,7 @@ import pytest
 
 from shotsim import Simulator, Trajectory
 from shotsim.executed import deposit_steps, dwell_explanation, executed_steps, planned_log
-from shotsim.flow import LITRE, interval_volume
+from shotsim.flow import LITRE, host_interval_volume, interval_volume
 
 TRAJ = Trajectory(path="straight", speed=0.5, y0=0.0, dt=0.2)
 FLOW = dict(dt=TRAJ.dt, period=TRAJ.period, duty=TRAJ.duty, flow_high=TRAJ.flow_high, phase=TRAJ.phase)
@@ -48,6 +48,25 @@ def test_step_volumes_are_exact_with_spray_gaps():
     np.testing.assert_allclose(np.diff(st1.t_s), 0.2, atol=1e-9)
     with pytest.raises(ValueError, match="never on"):
         executed_steps(t, tcp, axis, np.zeros(400, bool), **FLOW)
+
+
+def test_host_volumes_are_the_eager_jax_bits():
+    """shotsim.flow.host_interval_volume (numpy, what executed_steps uses: no program compiled per log length)
+    equals eager jax's interval_volume bit for bit in float32: piece ends up to 10^4 s (whole periods between
+    them), spray gaps' zero-length pieces, the settings as Python floats and as numpy float64 scalars (a
+    Trajectory's fields read from Parquet), a phase and duty 1."""
+    import jax.numpy as jnp
+
+    rng = np.random.default_rng(4)
+    a = np.concatenate([np.sort(rng.uniform(0.0, 1e4, 3000)), np.sort(rng.uniform(0.0, 9.0, 1000))])
+    b = a + np.concatenate([rng.uniform(0.0, 40.0, 3000), rng.uniform(0.0, 0.3, 999), [0.0]])
+    for period, duty, flow, phase in ((3.0, 2 / 3, 4.0, 0.0), (np.float64(2.7), np.float64(0.55), np.float64(3.3),
+                                                                np.float64(0.4)), (1.0, 1.0, 5.0, 0.25)):
+        want = np.asarray(interval_volume(jnp.asarray(a), jnp.asarray(b), period=period, duty=duty, flow_high=flow,
+                                          phase=phase))
+        got = host_interval_volume(a, b, period=period, duty=duty, flow_high=flow, phase=phase)
+        assert got.dtype == want.dtype == np.float32 and got.shape == want.shape
+        assert np.array_equal(got.view(np.uint32), want.view(np.uint32)), (period, np.flatnonzero(got != want)[:5])
 
 
 def test_constant_speed_log_reproduces_the_planned_simulation(sim, path):

@@ -81,7 +81,8 @@ def test_gradient_in_trajectory_and_increment_float64(sim, plan):
     knots and off_speed_factor, shotsim.schedule: one float64 compilation checks the trajectory, the schedule
     and the increment; the unscheduled code's gradients are tests/test_objective.py's); most differences must
     be well conditioned and those agree with the gradient within 1e-3. In the same batch, a grid of
-    (knot, f) including f = 0, f = 1 and equal knots: no NaN in values or gradients."""
+    (knot, f) including f = 0, f = 1 and equal knots: no NaN in its values, nor in the gradients at its edge
+    cases (f = 0, f = 1, equal knots; the reverse pass runs only there)."""
     rng = np.random.default_rng(11)
     base = dict(speed=0.45, radius=0.3, frequency=4.0, z_start=0.5, dt=0.5, points_per_circle=8)
     points = []
@@ -103,9 +104,14 @@ def test_gradient_in_trajectory_and_increment_float64(sim, plan):
         J, aux = value(_arrays(batch, jnp.float64), jnp.asarray(incs, jnp.float64))
         J = np.asarray(J)
         assert J.dtype == np.float64 and np.isfinite(J).all() and int(np.max(aux["steps"])) < ns
-        # gradients at the random points (rows 0 and n_per) and at the grid (rows n_fd..)
+        # gradients at the random points (rows 0 and n_per) and at the grid's edge cases (the reverse pass costs
+        # ~10 value rows each): f = 0 below and f = 1 above the set's knots, and equal knots with f = 0 and
+        # f = 1.5 (the grid's rows n_fd + 4 i + j: k0 = (0.5, 1.0, 2.0)[i], f = (0.0, 0.5, 1.0, 1.5)[j])
         n_per = 1 + 4 * (len(NAMES) + 1)
-        rows_g = [0, n_per] + list(range(n_fd, len(batch)))
+        edges = [n_fd + 4 * 0 + 0, n_fd + 4 * 2 + 2, n_fd + 4 * 1 + 0, n_fd + 4 * 1 + 3]
+        assert [batch[i].off_speed_factor for i in edges] == [0.0, 1.0, 0.0, 1.5]
+        assert [batch[i].speed_knots[0] for i in edges] == [0.5, 2.0, 1.0, 1.0]
+        rows_g = [0, n_per] + edges
         (Jg, _), (gt, gd) = value_and_grad(_arrays([batch[i] for i in rows_g], jnp.float64),
                                            jnp.asarray([incs[i] for i in rows_g], jnp.float64))
         assert np.asarray(Jg) == pytest.approx(J[rows_g], rel=1e-12)    # the same objective, with its gradient
