@@ -6,14 +6,17 @@ patches only.
 2. Deficit map: target minus measured where positive (unmeasured faces: none).
 3. Patches: the cells of PATCH_CELL_M of the unrolled wall (planner.layer_cells' chart) whose mean deficit
    exceeds MIN_DEFICIT_M, joined by 4-neighbour connectivity.
-4. One pass per patch: horizontal rows ROW_M apart over the patch, an inset inside its edges (the spray's
-   footprint reaches beyond the TCP), the TCP on the wall (the scene's chart), the attack axis along the inward
+4. Passes: a patch longer along the tunnel than PASS_Y_MAX_M is cut across the tunnel into equal pieces no
+   longer than that (`pieces`), one pass each with its own car position, so that the robot reaches all of it
+   from there (the car stands behind each pass's centre). Each pass: horizontal rows ROW_M apart over its
+   piece, an inset inside the patch's edges (the spray's footprint reaches beyond the TCP; none at a cut, where
+   the neighbouring pass's rows go on), the TCP on the wall (the scene's chart), the attack axis along the inward
    normal smoothed over AXIS_SMOOTH_M (the relief's bumps would turn the wrist and slow the robot), the pump
    flowing continuously at `flow_lps`. The inset is the first of INSETS_M whose overspray (the pass's deposit
-   outside the patch, a share of all it deposits) is at most OVERSPRAY_MAX, else the last: a larger inset
+   outside its patch, a share of all it deposits) is at most OVERSPRAY_MAX, else the last: a larger inset
    leaves the patch's edge thinner (the per-m² rules judge it) and wastes less concrete.
 5. Speed: the layer a pass adds is linear in 1 / speed (its rebound on concrete reads the measured layer); each
-   pass's speed puts the patch's missing volume in place on the patch's faces, within SPEED_RANGE_MPS (a patch
+   pass's speed puts its piece's missing volume in place on the patch's faces, within SPEED_RANGE_MPS (a piece
    that needs more is passed several times).
 6. Predicted after: measured + the passes' deposit (shotsim.calibrate's layered model), judged by the Goal's
    mean and per-m² minimum and maximum; the concrete pumped against the missing volume plus its predicted
@@ -40,6 +43,7 @@ ROW_M = 0.15
 POINT_M = 0.05
 AXIS_SMOOTH_M = 0.3
 INSETS_M = (0.08, 0.12, 0.16, 0.2, 0.25)
+PASS_Y_MAX_M = 2.0
 OVERSPRAY_MAX = 0.01
 SPEED_RANGE_MPS = (0.05, 1.0)
 UNIT_SPEED_MPS = 0.3
@@ -104,10 +108,23 @@ def _wall_points(scene, theta, y):
     return scene.chart_point(theta, y, r), n / np.linalg.norm(n, axis=1, keepdims=True)
 
 
-def pass_path(scene, faces, inset_m: float = INSETS_M[0]) -> tuple:
+def pieces(y_m, max_m: float = PASS_Y_MAX_M) -> list:
+    """A patch's faces cut across the tunnel (step 4): [(index array into y_m, (cut_lo, cut_hi))] of the equal
+    pieces no longer than max_m (m) along the tunnel that its faces' y (nf_patch,) m span, in +y order; cut_lo,
+    cut_hi: the y (m) of the cut a piece starts or ends at, None at the patch's own edge."""
+    lo, hi = float(np.min(y_m)), float(np.max(y_m))
+    n = max(int(np.ceil((hi - lo) / max_m - 1e-9)), 1)
+    edges = np.linspace(lo, hi, n + 1)
+    k = np.clip(np.searchsorted(edges, y_m, side="right") - 1, 0, n - 1)
+    return [(np.flatnonzero(k == i), (None if i == 0 else float(edges[i]), None if i == n - 1 else float(edges[i + 1])))
+            for i in range(n) if np.any(k == i)]
+
+
+def pass_path(scene, faces, inset_m: float = INSETS_M[0], cuts: tuple = (None, None)) -> tuple:
     """(tcp (n, 3), axis (n, 3), s range, y range) of a patch's raster (step 4): rows of constant arc s ROW_M apart,
     inset_m (m) inside the patch's arc extent, each row over the y extent of the patch's faces within ROW_M / 2 of
-    it (inset_m inside it), alternating in direction."""
+    it (inset_m inside it, except at a cut: cuts (y_lo, y_hi) m or None, the row then runs to the cut),
+    alternating in direction."""
     from planner.layer_cells import face_chart
 
     ch = face_chart(scene.face_centroids, scene.axis_xz)
@@ -122,7 +139,8 @@ def pass_path(scene, faces, inset_m: float = INSETS_M[0]) -> tuple:
         band = np.abs(s - sv) <= 0.5 * ROW_M
         if not band.any():
             continue
-        lo, hi = max(y[band].min() + inset_m, y_min), min(y[band].max() - inset_m, y_max)
+        lo = max(y[band].min() + inset_m, y_min) if cuts[0] is None else max(cuts[0], y_min)
+        hi = min(y[band].max() - inset_m, y_max) if cuts[1] is None else min(cuts[1], y_max)
         if hi <= lo:                       # a row shorter than its insets: POINT_M about its middle
             mid = float(np.clip(0.5 * (y[band].min() + y[band].max()), y_min, y_max))
             lo, hi = max(mid - 0.5 * POINT_M, y_min), min(mid + 0.5 * POINT_M, y_max)
@@ -180,34 +198,45 @@ def judge(scene, layer_m, goal, mask) -> dict:
 
 def plan_passes(sim, measured_m, target_m, mask, params, *, flow_lps: float) -> tuple:
     """(passes [Pass], added (nf,) m mesh order) for a target (nf,) m over the measured layer (nf,) m (steps 2-5)."""
+    from planner.layer_cells import face_chart
     from shotsim.calibrate import predict_layer
 
     scene = sim.scene
     deficit = np.where(mask & np.isfinite(measured_m), np.maximum(target_m - np.nan_to_num(measured_m), 0.0), 0.0)
     layer0 = np.nan_to_num(measured_m)
+    y_all = face_chart(scene.face_centroids, scene.axis_xz).y
     out, added = [], np.zeros(scene.n_faces)
-    for k, faces in enumerate(patches(scene, deficit)):
+    for k, patch in enumerate(patches(scene, deficit)):
         inside = np.zeros(scene.n_faces, bool)
-        inside[faces] = True
-        for inset in INSETS_M:
-            tcp, axis, s_rng, y_rng = pass_path(scene, faces, inset)
-            unit = predict_layer(sim, _steps(tcp, axis, UNIT_SPEED_MPS, flow_lps), params, layer0)
-            dep = unit * scene.face_areas
-            if np.sum(dep[~inside]) <= OVERSPRAY_MAX * np.sum(dep):
-                break
-        need = faces[unit[faces] > 1e-5]
-        if need.size == 0:
-            continue
-        a = scene.face_areas[faces]
-        factor = float(np.sum(deficit[faces] * a) / max(np.sum(unit[faces] * a), 1e-12))
-        speed = UNIT_SPEED_MPS / max(factor, 1e-9)
-        repeats = max(int(np.ceil(SPEED_RANGE_MPS[0] / speed - 1e-9)), 1)
-        speed = min(speed * repeats, SPEED_RANGE_MPS[1])
-        added += unit * (UNIT_SPEED_MPS / speed) * repeats
-        length = float(np.sum(np.linalg.norm(np.diff(tcp, axis=0), axis=1)))
-        out.append(Pass(k, faces, tcp, axis, float(speed), repeats, flow_lps * 1e-3 * repeats * length / speed,
-                        y_rng, s_rng, float(np.sum(deficit[faces] * scene.face_areas[faces]))))
+        inside[patch] = True
+        for sel, cuts in pieces(y_all[patch], PASS_Y_MAX_M):
+            faces = patch[sel]
+            for inset in INSETS_M:
+                tcp, axis, s_rng, y_rng = pass_path(scene, faces, inset, cuts)
+                unit = predict_layer(sim, _steps(tcp, axis, UNIT_SPEED_MPS, flow_lps), params, layer0)
+                dep = unit * scene.face_areas
+                if np.sum(dep[~inside]) <= OVERSPRAY_MAX * np.sum(dep):
+                    break
+            p = _speed_pass(k, faces, inside, tcp, axis, unit, deficit, scene.face_areas, flow_lps, y_rng, s_rng)
+            if p is not None:
+                out.append(p)
+                added += unit * (UNIT_SPEED_MPS / p.speed_mps) * p.repeats
     return out, added
+
+
+def _speed_pass(k, faces, inside, tcp, axis, unit, deficit, areas, flow_lps, y_rng, s_rng):
+    """The Pass of a piece's raster (step 5) from its layer at UNIT_SPEED_MPS, unit (nf,) m: the speed that puts
+    the piece's missing volume in place on its patch's faces (inside (nf,) bool); None where it lays nothing on
+    the piece."""
+    if not np.any(unit[faces] > 1e-5):
+        return None
+    factor = float(np.sum(deficit[faces] * areas[faces]) / max(np.sum(unit[inside] * areas[inside]), 1e-12))
+    speed = UNIT_SPEED_MPS / max(factor, 1e-9)
+    repeats = max(int(np.ceil(SPEED_RANGE_MPS[0] / speed - 1e-9)), 1)
+    speed = min(speed * repeats, SPEED_RANGE_MPS[1])
+    length = float(np.sum(np.linalg.norm(np.diff(tcp, axis=0), axis=1)))
+    return Pass(k, faces, tcp, axis, float(speed), repeats, flow_lps * 1e-3 * repeats * length / speed,
+                y_rng, s_rng, float(np.sum(deficit[faces] * areas[faces])))
 
 
 def touchup(sim, measured_m, goal, params, *, mask=None, flow_lps: float = 4.0) -> dict:

@@ -185,11 +185,13 @@ def _transit(q_last, q_next, collide_here, collide_there, car_from: float, car_t
 
 def plan_touchup(scene, passes, *, robot: str = "irb6700", flow_lps: float = 4.0, collisions: bool = True,
                  lookahead_m: float | None = None, timings: dict | None = None,
-                 breaks: float | None = BREAK_PENALTY) -> TouchupPlan:
+                 breaks: float | None = BREAK_PENALTY, prior: TouchupPlan | None = None) -> TouchupPlan:
     """The touch-up plan of passes [planner.touchup.Pass] on scene (module doc, steps 1-3); lookahead_m: the
     controller's look-ahead (m) the slow-downs are read with (planner.speed_limits; None: unbounded); breaks:
     the penalty of a reconfiguration break inside a pass (a joint move with the spray off, only where no linear
-    move exists: planner.plan.PlanOptions; None: none allowed). Raises
+    move exists: planner.plan.PlanOptions; None: none allowed); prior: an earlier TouchupPlan with the same
+    options whose passes (the same objects) keep their joint paths (only the other passes are planned; the
+    order and the transits are made again). Raises
     planner.search.NoSolution (one line) when a pass has no joint path, TransitError when two passes cannot be
     joined, ValueError without passes."""
     from planner.cell import load_cell
@@ -207,7 +209,14 @@ def plan_touchup(scene, passes, *, robot: str = "irb6700", flow_lps: float = 4.0
     speeds = np.array([p.speed_mps for p in order], np.float64)
     cell0 = dataclasses.replace(cell, car_y=car_ys[0])
     options = PlanOptions(collisions=collisions, lookahead_m=lookahead_m, breaks=breaks)
-    sections = plan_paths(scene, paths, car_ys, rob, cell0, options, speeds=speeds, timings=timings)
+    known = [] if prior is None else list(zip(prior.passes, prior.sections))
+    done = {k: next((sp for q, sp in known if q is p), None) for k, p in enumerate(order)}
+    new = [k for k in range(len(order)) if done[k] is None]
+    if new:
+        planned = plan_paths(scene, [paths[k] for k in new], [car_ys[k] for k in new], rob, cell0, options,
+                             speeds=speeds[new], timings=timings)
+        done.update(zip(new, planned))
+    sections = [done[k]._replace(index=k) for k in range(len(order))]
     worlds = {}
 
     def world_at(y):

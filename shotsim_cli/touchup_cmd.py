@@ -6,13 +6,17 @@ docs/calibrate.md "Touch-up").
 
 --measured: a `shotsim measure` output (its mesh.ply is the scene); --model: the (calibrated) spray model.
 
+The touch-up is closed over its plan as executed (results.touchup_rounds): where the plan executed by the
+emulator's motion model leaves the layer short of the requirement, the shortfall is planned again and joined
+into the plan, for at most results.touchup_rounds.ROUNDS rounds.
+
 Outputs in DIR: passes.csv (pass, tcp_x, tcp_y, tcp_z, axis_x, axis_y, axis_z, speed_mps, repeats: the TCP
-path of every pass), predicted.npy ((nf,) float32 m, the layer after the touch-up, mesh face order), the plan
-for the robot (planner.touchup_plan: the passes joined into one plan through the planner's checks; the files
-of `shotsim plan`: plan.json, joints.csv, Shotcrete.mod, report.txt; `shotsim send DIR` sends it), executed.npy
-(the layer after the plan executed by the emulator's motion model, robot_link.offline) and touchup.json
-(before, after and executed judged by the requirement, the passes, the concrete, the robot check, the plan)
-last. Without a pass (the layer already passes) there is no plan.
+path of every pass, all rounds), predicted.npy ((nf,) float32 m, the layer after the touch-up, mesh face order),
+the plan for the robot (planner.touchup_plan: the passes joined into one plan through the planner's checks;
+the files of `shotsim plan`: plan.json, joints.csv, Shotcrete.mod, report.txt; `shotsim send DIR` sends it),
+executed.npy (the layer after the plan executed by the emulator's motion model, robot_link.offline) and
+touchup.json (before, after and executed judged by the requirement, the passes, the concrete, the robot check,
+the plan, the rounds) last. Without a pass (the layer already passes) there is no plan.
 """
 from __future__ import annotations
 
@@ -52,27 +56,28 @@ def _write_passes(path: str, passes) -> None:
                 w.writerow([k] + [f"{v:.6f}" for v in (*q, *a)] + [f"{p.speed_mps:.4f}", p.repeats])
 
 
-def _plan_and_execute(out_dir, measured_dir, scene, sim, mesh_info, r, params, th, goal, mask, *, flow_lps,
-                      collisions, say) -> dict:
-    """Join the passes into a plan (planner.touchup_plan), write its files into out_dir, execute it in
-    virtual time over the measured layer: touchup.json's `plan`, `executed` and `robot` entries."""
+def _plan_and_execute(out_dir, measured_dir, scene, sim, mesh_info, th, goal, params, mask, *, flow_lps,
+                      collisions, say) -> tuple:
+    """The touch-up closed over its plan as executed (results.touchup_rounds: the passes joined into a plan,
+    executed in virtual time over the measured layer, the shortfall planned again), the plan's files and
+    executed.npy written into out_dir: (planner.touchup.touchup's dict of all the passes, touchup.json's
+    `robot`, `executed`, `plan` and `rounds` entries; without passes: `executed`, `plan` None)."""
     import numpy as np
 
     from planner.export import write_plan
-    from planner.touchup import judge
-    from planner.touchup_plan import plan_touchup, touchup_plan_dict
-    from results.executable import controller_lookahead_m, execute_over_layer
+    from results.executable import controller_lookahead_m
     from results.export import write_npy
+    from results.touchup_rounds import executed_touchup
 
     timings = {}
-    tp = plan_touchup(scene, r["passes"], flow_lps=flow_lps, collisions=collisions,
-                      lookahead_m=controller_lookahead_m(), timings=timings)
-    plan = touchup_plan_dict(tp, mesh_info=mesh_info, timings=timings)
+    ex = executed_touchup(sim, th, goal, params, judged=mask, flow_lps=flow_lps, collisions=collisions,
+                          lookahead_m=controller_lookahead_m(), timings=timings, mesh_info=mesh_info, say=say)
+    if isinstance(ex, dict):                              # the layer passes already: no plan
+        return ex, {"robot": [], "executed": None, "plan": None, "rounds": []}
+    tp, run, plan = ex.tp, ex.run, ex.plan
     write_plan(out_dir, plan, tp.sections, tp.robot, title=f"touch-up of {measured_dir}")
     layer0 = np.nan_to_num(th)
-    added, pumped, run = execute_over_layer(sim, plan, params, layer0)
-    write_npy(os.path.join(out_dir, "executed.npy"), (layer0 + added).astype(np.float32))
-    executed = judge(scene, np.where(mask, layer0 + added, np.nan), goal, mask)
+    write_npy(os.path.join(out_dir, "executed.npy"), (layer0 + ex.added_m).astype(np.float32))
     say(f"plan     {len(plan['targets'])} targets in {len(tp.sections)} pass(es), "
         f"{len(tp.transits)} transit(s); executed in {run.robot_time_s:.1f} s robot time")
     robot = [{"patch": int(p.patch), "targets": int(len(sp.q) + len(sp.unreachable)),
@@ -80,13 +85,13 @@ def _plan_and_execute(out_dir, measured_dir, scene, sim, mesh_info, r, params, t
               "reachable_corrected": float(len(sp.q) / max(len(sp.q) + len(sp.unreachable), 1)),
               "car_y_m": float(sp.car_y)} for p, sp in zip(tp.passes, tp.sections)]
     a = scene.face_areas
-    return {"robot": robot, "executed": {**executed, "pumped_m3": pumped,
-                                         "in_place_m3": float(np.sum(added * a)),
-                                         "robot_time_s": float(run.robot_time_s),
-                                         "joint_fallbacks": int(run.fallbacks)},
-            "plan": {"targets": len(plan["targets"]), "sections": len(tp.sections), "transits": tp.transits,
-                     "unreachable": len(plan["unreachable"]), "joint_moves": plan["search"]["joint_moves"],
-                     "slowdowns": {k: v for k, v in plan["slowdowns"].items() if k != "stretches"}}}
+    return ex.touchup, {
+        "robot": robot, "rounds": ex.rounds,
+        "executed": {**ex.executed, "pumped_m3": ex.pumped_m3, "in_place_m3": float(np.sum(ex.added_m * a)),
+                     "robot_time_s": float(run.robot_time_s), "joint_fallbacks": int(run.fallbacks)},
+        "plan": {"targets": len(plan["targets"]), "sections": len(tp.sections), "transits": tp.transits,
+                 "unreachable": len(plan["unreachable"]), "joint_moves": plan["search"]["joint_moves"],
+                 "slowdowns": {k: v for k, v in plan["slowdowns"].items() if k != "stretches"}}}
 
 
 def run(args) -> int:
@@ -130,7 +135,6 @@ def touchup_dir(measured_dir: str, out_dir: str, goal, model, params, *, flow_lp
     import numpy as np
 
     from planner.scene_cache import load_scene_for
-    from planner.touchup import touchup
     from results.export import write_json, write_npy
     from shotsim import Simulator
     from shotsim.errors import InputError
@@ -143,14 +147,12 @@ def touchup_dir(measured_dir: str, out_dir: str, goal, model, params, *, flow_lp
     meas = read_measured(measured_dir, scene)
     sim = Simulator(scene, model, params=params)
     th = np.where(meas.mask & meas.judged, meas.thickness_m, np.nan)
-    r = touchup(sim, th, goal, params, flow_lps=flow_lps)
+    mask = meas.mask & meas.judged & (scene.face_centroids[:, 2] > scene.ground_z + 0.01)
     os.makedirs(out_dir, exist_ok=True)
+    r, ran = _plan_and_execute(out_dir, measured_dir, scene, sim, info, th, goal, params, mask, flow_lps=flow_lps,
+                               collisions=collisions, say=say)
     _write_passes(os.path.join(out_dir, "passes.csv"), r["passes"])
     write_npy(os.path.join(out_dir, "predicted.npy"), r["predicted_m"].astype(np.float32))
-    mask = meas.mask & meas.judged & (scene.face_centroids[:, 2] > scene.ground_z + 0.01)
-    ran = _plan_and_execute(out_dir, measured_dir, scene, sim, info, r, params, th, goal, mask, flow_lps=flow_lps,
-                            collisions=collisions, say=say) if r["passes"] else \
-        {"robot": [], "executed": None, "plan": None}
     doc = {"measured": os.path.abspath(measured_dir), "require": goal.describe(), "before": r["before"],
            "after": r["after"], "executed": ran["executed"], "target_cm": float(r["target_m"].max() * 100),
            "concrete": {k: r[k] for k in ("added_m3", "missing_m3", "missing_with_rebound_m3", "in_place_m3",
@@ -158,7 +160,7 @@ def touchup_dir(measured_dir: str, out_dir: str, goal, model, params, *, flow_lp
            "passes": [{"patch": p.patch, "faces": int(len(p.faces)), "targets": int(len(p.tcp)),
                        "speed_mps": p.speed_mps, "repeats": p.repeats, "volume_m3": p.volume_m3,
                        "missing_m3": p.missing_m3, "y_m": list(p.y_m), "s_m": list(p.s_m)} for p in r["passes"]],
-           "robot": ran["robot"], "plan": ran["plan"],
+           "robot": ran["robot"], "plan": ran["plan"], "rounds": ran["rounds"],
            "files": list(OUTPUT_FILES) + (list(PLAN_OUTPUT_FILES) if r["passes"] else [])}
     c = doc["concrete"]
     c["ratio"] = c["added_m3"] / c["missing_with_rebound_m3"] if c["missing_with_rebound_m3"] else None

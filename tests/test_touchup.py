@@ -346,3 +346,86 @@ def test_transit_retracts_where_no_corner_is_free(coarse_scene):
         assert tg[i]["via"] and not tg[i]["spray"] and tg[i]["motion"] == "joint" and tg[i]["section"] == 0
     assert np.max(np.abs(np.diff(j, axis=0))) <= MAX_VIA_STEP_RAD + 1e-12
     assert not hits(j).any()
+
+
+# ------------------------------------------------------------------------------------------ the plan as executed
+def test_pieces_cut_a_long_patch():
+    """planner.touchup.pieces: a patch's faces cut across the tunnel into equal pieces no longer than the bound,
+    every face in exactly one, the cuts between neighbours, none at the patch's own ends."""
+    from planner.touchup import PASS_Y_MAX_M, pieces
+
+    y = np.linspace(-2.3, 2.1, 441)
+    out = pieces(y)
+    assert len(out) == 3 and PASS_Y_MAX_M == 2.0
+    assert sorted(np.concatenate([i for i, _ in out]).tolist()) == list(range(len(y)))
+    (a, ca), (b, cb), (c, cc) = out
+    assert ca == (None, pytest.approx(-2.3 + 4.4 / 3)) and cc == (pytest.approx(-2.3 + 8.8 / 3), None)
+    assert cb == (ca[1], cc[0]) and y[a].max() <= ca[1] <= y[b].min() and y[b].max() <= cb[1] <= y[c].min()
+    assert all(np.ptp(y[i]) <= 4.4 / 3 + 1e-9 for i, _ in out)
+    assert [(list(i), k) for i, k in pieces(y[:5])] == [(list(range(5)), (None, None))]
+
+
+@pytest.fixture(scope="module")
+def long_crown():
+    """A 4 m tunnel of 300 cm² faces with a 6.5 cm layer and a 3 cm band along the crown over its whole length:
+    one patch longer than the robot reaches from one car position. (Simulator, layer (nf,) m, wall (nf,) bool)."""
+    from planner.scene_build import build_scene
+    from planner.tunnel import make_tunnel
+    from shotsim import Simulator
+
+    scene = build_scene(make_tunnel(length=4.0, face_area_cm2=300.0, seed=3), name="long-coarse")
+    c = scene.face_centroids
+    wall = c[:, 2] > 0.4
+    h = np.where(wall, 0.065, np.nan)
+    h[np.abs(np.arctan2(c[:, 2] - 2.55, c[:, 0]) - 0.5 * np.pi) < 0.2] = 0.03
+    return Simulator(scene), h, wall
+
+
+def test_one_long_pass_misses_as_executed(long_crown, monkeypatch):
+    """The touch-up before the pieces (PASS_Y_MAX_M unbounded: one pass over the whole patch, the car 0.8 m
+    behind its centre): its prediction passes bane-nor, its plan as executed does not. The crown near the far
+    end, more than 2 m ahead of the car, is out of the robot's reach; the planner drops those targets, and the
+    emulator's execution leaves the far end thin. results.touchup_rounds reports it (round 1 executed: fails)."""
+    from planner import touchup as tu
+    from results.touchup_rounds import executed_touchup
+    from shotsim import SprayParams
+    from shotsim.goal import Goal
+
+    sim, h, wall = long_crown
+    monkeypatch.setattr(tu, "PASS_Y_MAX_M", np.inf)
+    one = executed_touchup(sim, h, Goal.preset("bane-nor"), SprayParams.of(**PARAMS), judged=wall,
+                           collisions=False, rounds=1)
+    (r1,) = one.rounds
+    assert r1["passes"] == 1 and r1["predicted"]["passes"] and one.touchup["after"]["passes"], one.rounds
+    assert r1["unreachable"] > 0.1 * r1["targets"] and len(one.plan["unreachable"]) == r1["unreachable"]
+    assert not one.executed["passes"] and one.executed["min_m2_cm"] < 4.0 <= r1["predicted"]["min_m2_cm"]
+    far = max(one.plan["unreachable"], key=lambda u: abs(u[1] - one.tp.sections[0].car_y))
+    assert abs(far[1] - one.tp.sections[0].car_y) > 2.0                     # the dropped crown: ahead of the car
+
+
+def test_touchup_as_executed_meets_the_requirement(long_crown):
+    """The same patch cut into pieces no longer than PASS_Y_MAX_M along the tunnel, one pass each with its own
+    car position behind the piece's centre: the robot reaches every target, and the plan as executed by the
+    emulator's motion (results.touchup_rounds, round 1) passes bane-nor, as predicted; it pumps what the passes
+    plan, within 1.2 x the missing volume plus its rebound."""
+    from planner import touchup as tu
+    from results.touchup_rounds import executed_touchup
+    from shotsim import SprayParams
+    from shotsim.goal import Goal
+
+    sim, h, wall = long_crown
+    cut = executed_touchup(sim, h, Goal.preset("bane-nor"), SprayParams.of(**PARAMS), judged=wall,
+                           collisions=False)
+    assert len(cut.rounds) == 1 and cut.rounds[0]["unreachable"] == 0 and cut.plan["unreachable"] == []
+    assert cut.rounds[0]["predicted"]["passes"] and cut.executed["passes"], cut.rounds
+    assert cut.executed["min_m2_cm"] >= 4.0 and cut.executed["mean_cm"] >= 6.0
+    ps = cut.touchup["passes"]
+    assert len(ps) == 2 and len({p.patch for p in ps}) == 1                    # 3.9 m in two pieces
+    assert all(p.y_m[1] - p.y_m[0] <= tu.PASS_Y_MAX_M for p in ps)
+    faces = np.concatenate([p.faces for p in ps])
+    assert len(faces) == len(set(faces.tolist()))                              # each face in one piece
+    cars = sorted(s.car_y for s in cut.tp.sections)
+    assert cars[1] - cars[0] > 1.5 and cut.tp.transits[0]["car_move_m"] != 0.0
+    t = cut.touchup
+    assert 0.8 * t["added_m3"] <= cut.pumped_m3 <= 1.001 * t["added_m3"]
+    assert t["added_m3"] <= 1.2 * t["missing_over_rebound_m3"], t
