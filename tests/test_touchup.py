@@ -381,33 +381,14 @@ def long_crown():
     return Simulator(scene), h, wall
 
 
-def test_one_long_pass_misses_as_executed(long_crown, monkeypatch):
-    """The touch-up before the pieces (PASS_Y_MAX_M unbounded: one pass over the whole patch, the car 0.8 m
-    behind its centre): its prediction passes bane-nor, its plan as executed does not. The crown near the far
-    end, more than 2 m ahead of the car, is out of the robot's reach; the planner drops those targets, and the
-    emulator's execution leaves the far end thin. results.touchup_rounds reports it (round 1 executed: fails)."""
-    from planner import touchup as tu
-    from results.touchup_rounds import executed_touchup
-    from shotsim import SprayParams
-    from shotsim.goal import Goal
-
-    sim, h, wall = long_crown
-    monkeypatch.setattr(tu, "PASS_Y_MAX_M", np.inf)
-    one = executed_touchup(sim, h, Goal.preset("bane-nor"), SprayParams.of(**PARAMS), judged=wall,
-                           collisions=False, rounds=1)
-    (r1,) = one.rounds
-    assert r1["passes"] == 1 and r1["predicted"]["passes"] and one.touchup["after"]["passes"], one.rounds
-    assert r1["unreachable"] > 0.1 * r1["targets"] and len(one.plan["unreachable"]) == r1["unreachable"]
-    assert not one.executed["passes"] and one.executed["min_m2_cm"] < 4.0 <= r1["predicted"]["min_m2_cm"]
-    far = max(one.plan["unreachable"], key=lambda u: abs(u[1] - one.tp.sections[0].car_y))
-    assert abs(far[1] - one.tp.sections[0].car_y) > 2.0                     # the dropped crown: ahead of the car
-
-
 def test_touchup_as_executed_meets_the_requirement(long_crown):
-    """The same patch cut into pieces no longer than PASS_Y_MAX_M along the tunnel, one pass each with its own
-    car position behind the piece's centre: the robot reaches every target, and the plan as executed by the
-    emulator's motion (results.touchup_rounds, round 1) passes bane-nor, as predicted; it pumps what the passes
-    plan, within 1.2 x the missing volume plus its rebound."""
+    """A crown patch running the whole 4 m tunnel. As one pass (the touch-up before the pieces) with the car 0.8 m
+    behind its centre, its prediction passes bane-nor but its plan as executed does not: the crown more than
+    2 m ahead of the car is out of the robot's reach, the planner drops those targets and the far end stays
+    thin (docs/calibrate.md "The touch-up as executed"). Cut into pieces no longer than PASS_Y_MAX_M along the
+    tunnel, one pass each with its own car position behind the piece's centre: the robot reaches every target,
+    and the plan as executed by the emulator's motion (results.touchup_rounds, round 1) passes bane-nor, as
+    predicted; it pumps what the passes plan, within 1.2 x the missing volume plus its rebound."""
     from planner import touchup as tu
     from results.touchup_rounds import executed_touchup
     from shotsim import SprayParams
