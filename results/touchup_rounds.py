@@ -15,7 +15,8 @@ touch-up is closed over its own execution, for at most ROUNDS rounds:
    is executed and judged again (step 2).
 
 The result is the last round's plan and its executed layer, whether or not it passes (the caller reports it);
-a round that finds nothing to add (planner.touchup.TouchupError) ends the rounds.
+a round that finds nothing to add (planner.touchup.TouchupError) ends the rounds, and so does one whose new
+passes cannot be joined into the plan (planner.search.NoSolution: the round before is kept).
 """
 from __future__ import annotations
 
@@ -59,10 +60,13 @@ def executed_touchup(sim, measured_m, goal, params, *, judged, flow_lps: float =
     """The touch-up of a measured layer (nf,) m mesh order (NaN: unmeasured) on sim's scene to meet goal
     (shotsim.goal.Goal) with params (SprayParams), closed over its plan as executed (module doc). judged (nf,)
     bool: the faces the executed layer is judged on (the passes are planned on planner.touchup.touchup's own
-    default faces: the wall above the floor band, measured). lookahead_m: the controller's look-ahead for the slow-downs
-    (planner.touchup_plan.plan_touchup); timings and mesh_info as plan.json records them. Returns an ExecutedTouchup, or planner.touchup.touchup's dict alone
-    when the layer needs no touch-up. Raises planner.touchup.TouchupError when round 1 finds no touch-up, and
-    the planner's one-line errors (NoSolution, TransitError) when the passes cannot be joined."""
+    default faces: the wall above the floor band, measured). lookahead_m: the controller's look-ahead for the
+    slow-downs (planner.touchup_plan.plan_touchup); timings and mesh_info as plan.json records them. Returns an
+    ExecutedTouchup, or planner.touchup.touchup's dict alone when the layer needs no touch-up. Raises
+    planner.touchup.TouchupError when round 1 finds no touch-up, and the planner's one-line errors (NoSolution,
+    TransitError) when round 1's passes cannot be joined; a later round whose passes cannot be joined ends the
+    rounds with the round before (its record's `plan_error` says why)."""
+    from planner.search import NoSolution
     from planner.touchup import TouchupError, judge, touchup
     from planner.touchup_plan import plan_touchup, touchup_plan_dict
     from results.executable import execute_over_layer
@@ -77,8 +81,16 @@ def executed_touchup(sim, measured_m, goal, params, *, judged, flow_lps: float =
     passes, ideal, tp, log = list(r["passes"]), r["predicted_m"] - layer0, None, []
     new, predicted = passes, r["after"]
     for k in range(1, max(int(rounds), 1) + 1):
-        tp = plan_touchup(scene, passes, flow_lps=flow_lps, collisions=collisions, lookahead_m=lookahead_m,
-                          timings=timings, prior=tp)
+        try:
+            tp_k = plan_touchup(scene, passes, flow_lps=flow_lps, collisions=collisions, lookahead_m=lookahead_m,
+                                timings=timings, prior=tp)
+        except NoSolution as e:
+            if tp is None:
+                raise
+            log.append({"round": k, "passes": len(new), "plan_error": str(e)})
+            passes, ideal = passes[:len(passes) - len(new)], ideal_before
+            break
+        tp = tp_k
         plan = touchup_plan_dict(tp, mesh_info=mesh_info, timings=timings)
         added, pumped, run = execute_over_layer(sim, plan, params, layer0)
         executed = judge(scene, np.where(judged, layer0 + added, np.nan), goal, judged)
@@ -96,14 +108,15 @@ def executed_touchup(sim, measured_m, goal, params, *, judged, flow_lps: float =
         if not more["passes"]:
             break
         first = 1 + max(p.patch for p in passes)
-        new = [p._replace(patch=first + i) for i, p in enumerate(more["passes"])]
-        passes, predicted = passes + new, more["after"]
+        new = [p._replace(patch=first + p.patch) for p in more["passes"]]
+        passes, predicted, ideal_before = passes + new, more["after"], ideal
         ideal = ideal + more["predicted_m"] - np.nan_to_num(base)
     out = dict(r)
     out["passes"] = passes
     out["predicted_m"] = layer0 + ideal
     wall = judged_wall(scene.face_centroids[:, 2], scene.ground_z) & seen       # touchup's own faces
-    out["after"] = judge(scene, np.where(wall, layer0 + ideal, np.nan), goal, wall) if len(log) > 1 else r["after"]
+    out["after"] = judge(scene, np.where(wall, layer0 + ideal, np.nan), goal, wall) if len(passes) > len(r["passes"]) \
+        else r["after"]
     out["added_m3"] = float(sum(p.volume_m3 for p in passes))
     out["in_place_m3"] = float(np.sum(ideal * scene.face_areas))
     return ExecutedTouchup(out, plan, tp, added, pumped, run, executed, log)
