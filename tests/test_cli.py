@@ -406,11 +406,14 @@ def test_console_script_errors(argv, needle, tmp_path):
 
 
 # ------------------------------------------------------------------------------------------ demo
+# two sets of Table 1 (its fixed dt 0.2 s and 16 points per circle are the defaults), of the circles the full
+# demo chooses (r 0.1 m, 6 circles/m): the run's own first pass meets the site's requirement
+# (demo_loop.SITE_REQUIRE) as the full demo's does; with r 0.5 m, 5 circles/m its thinnest m² misses it already
 DEMO_GRID = """path = "straight-circles"
 [vary]
 speed = [0.4, 0.5]
-radius = [0.5]
-frequency = [5]
+radius = [0.1]
+frequency = [6]
 """
 
 
