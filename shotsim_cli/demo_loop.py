@@ -242,6 +242,6 @@ def loop(root: str, sim_dir: str, run: dict, width_m: float, planned_h, executed
             "measure": {k: meas_doc.get(k) for k in ("compliance", "registration", "layer")},
             "calibration": {k: c.doc.get(k) for k in ("fit", "in_sample", "validation", "calibrate_s")},
             "touchup": {k: tu_doc.get(k) for k in ("before", "after", "executed", "concrete", "passes", "robot", "plan",
-                                                   "plan_error", "target_cm")},
+                                                   "rounds", "plan_error", "target_cm")},
             "outputs": {k: {"dir": v, "files": sorted(os.listdir(v))} for k, v in d.items()},
             "wall_s": times}

@@ -295,6 +295,11 @@ def test_demo_loop_on_the_pair(pair, work):
         assert abs(v["balance"]) < 1e-6 and v["pumped_m3"] > 0
     assert led["pass 1, stand-in"]["pumped_m3"] == led["pass 1, calibrated"]["pumped_m3"]     # the same log
     assert led["touch-up, calibrated"]["pumped_m3"] == pytest.approx(out["touchup"]["executed"]["pumped_m3"], rel=1e-9)
+    from results.touchup_rounds import ROUNDS                # the rounds closing the touch-up over its execution
+    rounds, ex = out["touchup"]["rounds"], out["touchup"]["executed"]
+    assert 1 <= len(rounds) <= ROUNDS and [r["round"] for r in rounds] == list(range(1, len(rounds) + 1))
+    kept = [r for r in rounds if "executed" in r][-1]        # (a round whose passes cannot be joined: plan_error)
+    assert kept["executed"] == {k: ex[k] for k in ("mean_cm", "min_m2_cm", "passes")}, (rounds, ex)
     assert after["concrete_m3_per_m"] == pytest.approx(
         (led["pass 1, calibrated"]["pumped_m3"] + led["touch-up, calibrated"]["pumped_m3"]) / 0.6)
     files = {k: set(v["files"]) for k, v in out["outputs"].items()}
