@@ -20,9 +20,10 @@ SHOTSIM_NO_COMPILE_CACHE); this module reads no environment variable of shotsim'
 gave jax through its own JAX_* environment variables win over these.
 
 Executables (`call`): jax's cache skips XLA only; tracing and lowering still run in every process (~0.5-1.5 s
-per kernel on a loaded 2-core machine). The few big entry points (simulate_one, the sizing passes,
-lining_metrics) are called through `call(jitted, *args, **static)`: plainly by default, or by the executor
-installed with `set_executor`. The console script installs `shotsim_cli.exe_cache` (whole compiled executables
+per kernel on a loaded 2-core machine). The few big entry points (simulate_one, the sweep's batch kernel
+simulate_many, the sizing passes, lining_metrics) are called through `call(jitted, *args, **static)`: plainly by
+default, or by the executor installed with `set_executor`; `prepare(jitted, *args, **static)` readies one ahead of
+its first call without running it (the sweep engine's batch kernel, while the sets are sized). The console script installs `shotsim_cli.exe_cache` (whole compiled executables
 serialized under `<cache_root>/exe`, loaded by a second process without tracing); the store lives there, not in
 the core, which needs only jax and numpy.
 """
@@ -35,7 +36,7 @@ MIN_COMPILE_TIME_S = 0.0
 MAX_SIZE_BYTES = 1 << 30
 DEFAULT_CACHE_DIR = os.path.join("~", ".cache", "shotsim")
 # set_executor(): how `call` runs a jitted entry point (None: plainly); set_project_cache_dir(): the cache root
-_state = {"executor": None, "cache_dir": None}
+_state = {"executor": None, "compiler": None, "cache_dir": None}
 
 
 def project_cache_dir() -> str:
@@ -80,10 +81,11 @@ def enable(cache_root: str) -> str:
 
 
 # ------------------------------------------------------------------------------------------ executables
-def set_executor(executor) -> None:
+def set_executor(executor, compiler=None) -> None:
     """Run `call`'s entry points through executor(jitted, args (tuple), static (dict)) -> outputs (the CLI's
-    executable cache, shotsim_cli.exe_cache); None: plain jitted calls again."""
-    _state["executor"] = executor
+    executable cache, shotsim_cli.exe_cache), and `prepare`'s through compiler(jitted, args, static) (the same
+    cache, filled or read without running); None: plain jitted calls again."""
+    _state["executor"], _state["compiler"] = executor, compiler
 
 
 def call(jitted, *args, **static):
@@ -91,3 +93,15 @@ def call(jitted, *args, **static):
     function whose keyword arguments are its static arguments. Same results: the same executable."""
     executor = _state["executor"]
     return jitted(*args, **static) if executor is None else executor(jitted, args, static)
+
+
+def prepare(jitted, *args, **static) -> None:
+    """Make a later `call(jitted, *args, **static)` (the same shapes, dtypes and statics) find its executable
+    ready, without running it: through the installed compiler (set_executor; the CLI's stored executables:
+    loaded, or compiled and stored), else jitted.lower(*args, **static).compile(), which fills jax's own caches
+    (the in-process one and the persistent one)."""
+    compiler = _state["compiler"]
+    if compiler is None:
+        jitted.lower(*args, **static).compile()
+    else:
+        compiler(jitted, args, static)

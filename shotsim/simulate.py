@@ -446,7 +446,7 @@ class Simulator:
         """`run_many` without waiting: the batch is handed to the devices (jax's asynchronous dispatch) and
         this returns at once; PendingBatch.result(heightmaps) waits for it. The same arguments and results."""
         arrays, spec, pos = self._many_call(trajs, shapes, n_vertices, n_total, per_device, n_devices)
-        h, metrics, steps, on_wall = simulate_many(self.dev, arrays, spec)
+        h, metrics, steps, on_wall = compile_cache.call(simulate_many, self.dev, arrays, spec=spec)
         return PendingBatch(h, metrics, steps, on_wall, pos)
 
     def compile_many(self, traj: Trajectory, *, n_vertices: int, n_total: int, per_device: int,
@@ -459,7 +459,7 @@ class Simulator:
         n = per_device * n_dev
         arrays, spec, _ = self._many_call([filler] * n, [Shapes(n_vertices, 0, 0)] * n, n_vertices, n_total,
                                           per_device, n_dev)
-        simulate_many.lower(self.dev, arrays, spec).compile()
+        compile_cache.prepare(simulate_many, self.dev, arrays, spec=spec)
 
     def to_mesh_order(self, h_sorted):
         return device_mod.to_mesh_order_host(self.dev, h_sorted)

@@ -26,6 +26,7 @@ EXE_FORMAT = 1                  # bump when the stored entry layout changes
 EXE_MAX_BYTES = 512 << 20       # stored executables beyond this: the least recently used are removed
 _state = {"exe_dir": None}      # set by enable(): where executables are kept
 _loaded: dict = {}              # key -> jax.stages.Compiled, this process
+_unchecked: dict = {}           # key -> a stored one `prepare` loaded, not yet run (its first `run` checks it)
 _digests: dict = {}             # top-level package -> sha256 of its sources, this process
 
 
@@ -33,7 +34,7 @@ def enable(cache_root: str) -> str:
     """Keep executables under `<cache_root>/exe` and install `run` as shotsim.compile_cache's executor;
     returns that directory (shotsim_cli.runtime.enable_compile_cache calls it unless the user opted out)."""
     _state["exe_dir"] = os.path.join(os.path.abspath(cache_root), "exe")
-    compile_cache.set_executor(run)
+    compile_cache.set_executor(run, prepare)
     return _state["exe_dir"]
 
 
@@ -49,7 +50,7 @@ def run(jitted, args: tuple, static: dict):
         return jitted(*args, **static)
     if key in _loaded:
         return _loaded[key](*args)
-    compiled = _load(key)
+    compiled = _unchecked.pop(key, None) or _load(key)
     if compiled is not None:
         try:                                       # a bad entry may fail only when it runs: check the first run
             out = jax.block_until_ready(compiled(*args))
@@ -59,6 +60,24 @@ def run(jitted, args: tuple, static: dict):
             _remove(key)
     _loaded[key] = _compile_and_store(jitted, args, static, key)
     return _loaded[key](*args)
+
+
+def prepare(jitted, args: tuple, static: dict) -> None:
+    """Ready jitted's executable for these arguments without running it (shotsim.compile_cache.prepare): a stored
+    one loaded (its first `run` checks it, as any loaded entry), or compiled and stored; the plain
+    lower().compile() where `run` would make the plain call."""
+    import jax
+
+    leaves, tree = jax.tree_util.tree_flatten(args)
+    key = None if _state["exe_dir"] is None else _key(jitted, leaves, tree, static)
+    if key is None:
+        jitted.lower(*args, **static).compile()
+    elif key not in _loaded and key not in _unchecked:
+        compiled = _load(key)
+        if compiled is not None:
+            _unchecked[key] = compiled
+        else:
+            _loaded[key] = _compile_and_store(jitted, args, static, key)
 
 
 def _remove(key: str) -> None:

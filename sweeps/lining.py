@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import threading
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -144,14 +145,58 @@ def _columns(plan, h, projection_time_s, target_m=None, *, goal: Goal):
 
 
 @functools.partial(jax.jit, static_argnames=("goal", "chunk"))
-def _columns_of_rows(plan, rows, start, projection_time_s, target_m=None, *, goal: Goal, chunk: int):
-    """`_columns` of `chunk` rows of rows (m, nf) m from row start (traced; start + chunk <= m), or of all m
-    rows padded with empty layers when m < chunk: one compilation per shard shape, whatever the batch."""
-    if rows.shape[0] < chunk:
-        h = jnp.pad(rows, ((0, chunk - rows.shape[0]), (0, 0)))
-    else:
-        h = jax.lax.dynamic_slice_in_dim(rows, start, chunk)
+def _columns_of_rows(plan, rows, start, n_first, more, more_start, projection_time_s, target_m=None, *, goal: Goal,
+                     chunk: int):
+    """`_columns` of a chunk of `chunk` layers taken from two row arrays (m, nf) m on one device: row i < n_first
+    is rows[start + i], row n_first + j is more[more_start + j] (the tail of another device's shard moved here:
+    short pieces packed into one chunk), a row past either's end an empty layer (start, n_first, more_start
+    traced): one compilation per shard shape, whatever the batch. A row's columns do not depend on the other
+    rows of its chunk, nor on its place in it (the sets are the chunk's minor axis)."""
+    i = jnp.arange(chunk)
+    m = rows.shape[0]
+    ia, ib = start + i, more_start + i - n_first
+    first = i < n_first
+    h = jnp.where(first[:, None], rows[jnp.clip(ia, 0, m - 1)], more[jnp.clip(ib, 0, m - 1)])
+    h = jnp.where((jnp.where(first, ia, ib) < m)[:, None], h, 0.0)
     return _columns.__wrapped__(plan, h, projection_time_s, target_m, goal=goal)
+
+
+class _Chunk(NamedTuple):
+    """One lining call on a device: the first part rows[start:start + n] (out rows out, out + n), then, packed
+    behind it, more[more_start:more_start + n_more] (out rows out_more, ...; n_more 0: none)."""
+
+    device: object
+    rows: object
+    start: int
+    n: int
+    out: int
+    more: object = None
+    more_start: int = 0
+    n_more: int = 0
+    out_more: int = 0
+
+
+def pack_chunks(pieces, chunk: int) -> list:
+    """The device chunks of pieces (device, rows, r0, n real rows): each piece's full chunks where it lies, then
+    its short tail paired with the longest other tail that fits beside it in one chunk (on the device of the
+    longer of the two; the other's rows are moved there): a batch of short pieces computes fewer chunks.
+    Returns a list of _Chunk (more: the rows of the other piece, still on its own device)."""
+    out, tails = [], []
+    for d, rows, r0, n_real in pieces:
+        full = n_real - n_real % chunk
+        out += [_Chunk(d, rows, a, chunk, r0 + a) for a in range(0, full, chunk)]
+        if n_real > full:
+            tails.append((d, rows, r0 + full, full, n_real - full))
+    tails.sort(key=lambda x: -x[4])
+    while tails:
+        d, rows, r, a, n = tails.pop(0)
+        k = next((j for j, t in enumerate(tails) if t[4] + n <= chunk), None)
+        if k is None:
+            out.append(_Chunk(d, rows, a, n, r))
+        else:
+            _, rows_b, r_b, a_b, n_b = tails.pop(k)
+            out.append(_Chunk(d, rows, a, n, r, rows_b, a_b, n_b, r_b))
+    return out
 
 
 class LiningColumns:
@@ -159,9 +204,10 @@ class LiningColumns:
 
     Call with h (B, nf) m sorted face order (numpy), projection_time_s (B,) s and the §6 section bounds
     y_lo, y_hi (B,) m (for the rare set beyond the reach): dict LINING_COLUMNS -> (B,) float64. The sets go
-    in chunks of CHUNK_SETS (one compilation; the last chunk padded with empty layers), the chunks
+    in chunks of CHUNK_SETS (one compilation; a short chunk filled with empty layers), the chunks
     round-robin over the devices (asynchronous dispatch: the devices work at once; on a CPU faster than one
-    shard_map over forced host devices, docs/lining.md)."""
+    shard_map over forced host devices, docs/lining.md); layers left on the devices are computed where they
+    lie, the short tails of two devices' shards packed into one chunk (`pack_chunks`)."""
 
     def __init__(self, sim, setup: LiningSetup, *, n_devices: int | None = None, chunk: int = CHUNK_SETS):
         self.sim, self.setup = sim, setup
@@ -203,7 +249,8 @@ class LiningColumns:
             empty = jax.jit(jax.shard_map(zeros, mesh=device_mesh, in_specs=(), out_specs=PartitionSpec("d")))()
             for sh in empty.addressable_shards:
                 t = jax.device_put(np.ones(self.chunk, np.float32), sh.device)
-                jax.block_until_ready(_columns_of_rows(self._plan_on(self.plan, sh.device), sh.data, np.int32(0), t,
+                jax.block_until_ready(_columns_of_rows(self._plan_on(self.plan, sh.device), sh.data, np.int32(0),
+                                                       np.int32(self.chunk), sh.data, np.int32(0), t,
                                                        self._target_on(sh.device), goal=self.goal, chunk=self.chunk))
 
         def quietly():     # an error here (out of memory, say) is met again, and reported, by the first call
@@ -228,34 +275,41 @@ class LiningColumns:
         """The columns of rows given as pieces (device, rows (m, nf) numpy or on that device, first row r0,
         n real rows), in chunks of self.chunk sets on the piece's device; t_rows: (N,) s per row. Hands every
         chunk to its device and returns collect() -> dict of (N,) (waits for them). Fixed shapes, so that no
-        batch compiles anything new: a host chunk is padded with empty layers in numpy; a device chunk is cut
-        inside the jit (`_columns_of_rows`), the last one ending at the piece's end (overlapping the previous
-        one) or padded when the piece is shorter than a chunk."""
+        batch compiles anything new: a host chunk is padded with empty layers in numpy; device chunks are cut
+        inside the jit (`_columns_of_rows`), the short tails of two pieces packed into one (`pack_chunks`)."""
         C, pending = self.chunk, []
         plans = {d: self._plan_on(plan, d) for d in {p[0] for p in pieces}}
-        for d, rows, r0, n_real in pieces:
-            on_host = isinstance(rows, np.ndarray)
+        host = [p for p in pieces if isinstance(p[1], np.ndarray)]
+        for d, rows, r0, n_real in host:
             for a in range(0, n_real, C):
                 n = min(C, n_real - a)
-                start = a if on_host else max(min(a, rows.shape[0] - C), 0)
                 tp = np.ones(C, np.float32)
-                m = min(C, rows.shape[0] - start)
-                tp[:m] = t_rows[r0 + start:r0 + start + m]
-                tp = jax.device_put(tp, d)
-                if on_host:
-                    hp = rows[a:a + n] if n == C else np.pad(rows[a:a + n], ((0, C - n), (0, 0)))
-                    o = _columns(plans[d], jax.device_put(hp, d), tp, self._target_on(d), goal=self.goal)
-                else:
-                    o = _columns_of_rows(plans[d], rows, np.int32(start), tp, self._target_on(d), goal=self.goal,
-                                         chunk=C)
-                pending.append((r0 + a, n, a - start, o))
+                tp[:n] = t_rows[r0 + a:r0 + a + n]
+                hp = rows[a:a + n] if n == C else np.pad(rows[a:a + n], ((0, C - n), (0, 0)))
+                o = _columns(plans[d], jax.device_put(hp, d), jax.device_put(tp, d), self._target_on(d), goal=self.goal)
+                pending.append((((r0 + a, n, 0),), o))
+        moved = {}
+        for c in pack_chunks([p for p in pieces if not isinstance(p[1], np.ndarray)], C):
+            tp = np.ones(C, np.float32)
+            tp[:c.n] = t_rows[c.out:c.out + c.n]
+            tp[c.n:c.n + c.n_more] = t_rows[c.out_more:c.out_more + c.n_more]
+            more = c.rows
+            if c.n_more:
+                if id(c.more) not in moved:            # a whole shard, moved once, placed as rows is (no compilation)
+                    moved[id(c.more)] = jax.device_put(c.more, c.rows.sharding)
+                more = moved[id(c.more)]
+            o = _columns_of_rows(plans[c.device], c.rows, np.int32(c.start), np.int32(c.n), more,
+                                 np.int32(c.more_start), jax.device_put(tp, c.device), self._target_on(c.device),
+                                 goal=self.goal, chunk=C)
+            pending.append((((c.out, c.n, 0), (c.out_more, c.n_more, c.n)), o))
 
         def collect():
-            got = jax.device_get([o for *_, o in pending])
+            got = jax.device_get([o for _, o in pending])
             out = {key: np.zeros(len(t_rows), np.asarray(v).dtype) for key, v in got[0].items()}
-            for (a, n, off, _), o in zip(pending, got):
-                for key in out:
-                    out[key][a:a + n] = np.asarray(o[key])[off:off + n]
+            for (parts, _), o in zip(pending, got):
+                for a, n, off in parts:
+                    for key in out:
+                        out[key][a:a + n] = np.asarray(o[key])[off:off + n]
             return out
         return collect
 

@@ -181,11 +181,40 @@ def _assert_device_columns(sim, setup, trajs, h, t_proj, same_rtol, per_row):
     real = sim.run_many(trajs, heightmaps=Heightmaps.DEVICE, per_device=10, n_devices=1).heightmaps   # the sweep's own path
     close(cols3(real, t_proj), on_host, rows=range(len(trajs)))
     assert _columns_of_rows._cache_size() == compiled
-    # a shard longer than a chunk but not a multiple of it: the last chunk ends at the shard's end
+    # a shard longer than a chunk but not a multiple of it: the last chunk holds the rest, then empty layers
     pos = np.array([9, 0, 1, 2, 3, 4, 5, 6])
     h_rows = np.zeros((10, h.shape[1]), np.float32)
     h_rows[pos] = np.asarray(h)
     close(cols3(DeviceHeightmaps(as_output(h_rows), pos), t_proj), on_host)
+    _assert_packed_chunks(cols3, as_output, h, t_proj, compiled)
+
+
+def _assert_packed_chunks(cols, as_output, h, t_proj, compiled):
+    """Two shards' short tails packed into one chunk (sweeps.lining.pack_chunks: 2 + 1 rows in one chunk of 3,
+    beside the second shard's full chunk; on two devices the tail moves to the other's device) give each set's
+    columns bit for bit as the shards' own chunks do, with no compilation beyond the warm-up's. cols: a
+    LiningColumns of chunk 3 warmed up for shards of 10 rows; as_output: shards them as a kernel's output."""
+    from sweeps.lining import _columns_of_rows, pack_chunks
+
+    rows = [np.zeros((10, h.shape[1]), np.float32) for _ in range(2)]
+    rows[0][:2], rows[1][:4] = np.asarray(h)[:2], np.asarray(h)[2:6]     # 2 real rows; 4 (a chunk and 1)
+    shards = [as_output(r).addressable_shards[0] for r in rows]
+    pieces = [(sh.device, sh.data, r0, n) for sh, r0, n in zip(shards, (0, 10), (2, 4))]
+    chunks = pack_chunks(pieces, 3)
+    assert sorted((c.n, c.n_more, c.out, c.out_more) for c in chunks) == [(2, 1, 0, 13), (3, 0, 10, 0)], chunks
+    t_rows = np.ones(20, np.float32)
+    t_rows[[0, 1, 10, 11, 12, 13]] = t_proj[:6]
+    got = cols._dispatch(cols.plan, pieces, t_rows)()
+    for d, data, r0, n in pieces:                     # each shard alone, its own chunks (nothing packed)
+        for a in range(0, n, 3):
+            m = min(3, n - a)
+            tp = jax.device_put(t_rows[r0 + a:r0 + a + 3] if m == 3 else np.pad(t_rows[r0 + a:r0 + a + m], (0, 3 - m),
+                                                                                 constant_values=1.0), d)
+            want = _columns_of_rows(cols._plan_on(cols.plan, d), data, np.int32(a), np.int32(m), data, np.int32(0),
+                                    tp, None, goal=cols.goal, chunk=3)
+            for k in got:
+                assert np.asarray(got[k])[r0 + a:r0 + a + m].tobytes() == np.asarray(want[k])[:m].tobytes(), (k, r0 + a)
+    assert _columns_of_rows._cache_size() == compiled
 
 
 def test_old_format_dataset_is_refused(coarse_scene, tmp_path):
