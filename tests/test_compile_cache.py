@@ -249,3 +249,45 @@ def test_gpu_script_runs_end_to_end_on_cpu(tmp_path):
         assert 0.0 <= float(rows[f"overhead share, {which}"]) < 1.0
     site = [d for d in os.listdir(tmp_path) if d.startswith("site-py")]
     assert len(site) == 1 and (tmp_path / site[0] / "gpu_bench_probe.py").exists()
+
+
+def _traced_twice(x, *, k):
+    _traced_twice.count += 1                      # runs when jax traces it, not when it runs
+    return 2.0 * x + k
+
+
+_traced_twice.count = 0
+
+
+def test_prepare_readies_a_stored_executable_without_running_it(tmp_path, monkeypatch):
+    """`compile_cache.prepare` through the CLI's executable cache (the sweep engine's batch kernel, readied while
+    the sets are sized): the first time it compiles and stores the entry, a fresh process (the in-process
+    tables emptied) loads it with no trace, and the first `call` checks and runs that executable: the same
+    bytes; a corrupt entry is compiled again."""
+    import jax
+    import jax.numpy as jnp
+
+    monkeypatch.setattr(exe_cache, "_loaded", {})
+    monkeypatch.setattr(exe_cache, "_unchecked", {})
+    monkeypatch.setitem(exe_cache._state, "exe_dir", None)
+    fn = jax.jit(_traced_twice, static_argnames=("k",))
+    x = jnp.arange(5, dtype=jnp.float32)
+    try:
+        exe_cache.enable(str(tmp_path))
+        compile_cache.prepare(fn, x, k=3.0)
+        assert _traced_twice.count == 1 and len(os.listdir(tmp_path / "exe")) == 1
+        first = np.asarray(compile_cache.call(fn, x, k=3.0))
+        assert _traced_twice.count == 1                            # the prepared executable ran
+        entry = tmp_path / "exe" / os.listdir(tmp_path / "exe")[0]
+        for corrupt in (False, True):
+            exe_cache._loaded.clear()                              # as a second process starts
+            if corrupt:
+                entry.write_bytes(b"not a pickle")
+            compile_cache.prepare(fn, x, k=3.0)
+            assert _traced_twice.count == 1                        # (in a new process, a corrupt entry traces)
+            assert bool(exe_cache._unchecked) != corrupt            # loaded, to be checked by its first call
+            assert np.asarray(compile_cache.call(fn, x, k=3.0)).tobytes() == first.tobytes()
+            assert not exe_cache._unchecked and entry.stat().st_size > 100
+        np.testing.assert_array_equal(first, 2.0 * np.arange(5) + 3.0)
+    finally:
+        compile_cache.set_executor(None)
