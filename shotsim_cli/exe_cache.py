@@ -113,7 +113,8 @@ def _key(jitted, leaves, tree, static) -> str | None:
     if " at 0x" in text or digest is None:
         return None
     name = getattr(jitted, "__name__", "fn")
-    args = [(np.shape(x), str(x.dtype if hasattr(x, "dtype") else np.result_type(x)), bool(getattr(x, "weak_type", False)),
+    dtype = lambda x: str(x.dtype if hasattr(x, "dtype") else np.result_type(x))
+    args = [(np.shape(x), dtype(x), bool(getattr(x, "weak_type", False)),
              repr(x.sharding) if isinstance(x, jax.Array) else type(x).__name__) for x in leaves]
     parts = [EXE_FORMAT, jitted.__module__, name, digest, text,
              str(tree), args, jax.__version__, jax.default_backend(), [str(d) for d in jax.devices()],
