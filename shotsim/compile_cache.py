@@ -23,9 +23,9 @@ Executables (`call`): jax's cache skips XLA only; tracing and lowering still run
 per kernel on a loaded 2-core machine). The few big entry points (simulate_one, the sweep's batch kernel
 simulate_many, the sizing passes, lining_metrics) are called through `call(jitted, *args, **static)`: plainly by
 default, or by the executor installed with `set_executor`; `prepare(jitted, *args, **static)` readies one ahead of
-its first call without running it (the sweep engine's batch kernel, while the sets are sized). The console script installs `shotsim_cli.exe_cache` (whole compiled executables
-serialized under `<cache_root>/exe`, loaded by a second process without tracing); the store lives there, not in
-the core, which needs only jax and numpy.
+its first call without running it (the sweep engine's batch kernel, while the sets are sized). The console
+script installs `shotsim_cli.exe_cache` (whole compiled executables serialized under `<cache_root>/exe`, loaded by
+a second process without tracing); the store lives there, not in the core, which needs only jax and numpy.
 """
 from __future__ import annotations
 

@@ -50,7 +50,8 @@ def run(jitted, args: tuple, static: dict):
         return jitted(*args, **static)
     if key in _loaded:
         return _loaded[key](*args)
-    compiled = _unchecked.pop(key, None) or _load(key)
+    compiled = _unchecked.pop(key, None)
+    compiled = _load(key) if compiled is None else compiled
     if compiled is not None:
         try:                                       # a bad entry may fail only when it runs: check the first run
             out = jax.block_until_ready(compiled(*args))
