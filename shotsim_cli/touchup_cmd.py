@@ -147,7 +147,7 @@ def touchup_dir(measured_dir: str, out_dir: str, goal, model, params, *, flow_lp
     meas = read_measured(measured_dir, scene)
     sim = Simulator(scene, model, params=params)
     th = np.where(meas.mask & meas.judged, meas.thickness_m, np.nan)
-    mask = meas.mask & meas.judged & (scene.face_centroids[:, 2] > scene.ground_z + 0.01)
+    mask = meas.mask & meas.judged                 # measure's judged faces: above the floor band already
     os.makedirs(out_dir, exist_ok=True)
     r, ran = _plan_and_execute(out_dir, measured_dir, scene, sim, info, th, goal, params, mask, flow_lps=flow_lps,
                                collisions=collisions, say=say)
