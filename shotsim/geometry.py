@@ -27,6 +27,15 @@ def dot(a, b):
     return jnp.sum(a * b, axis=-1)
 
 
+def rows_at(a, idx):
+    """a[idx] for idx (...,) int32 already in [0, len(a)): a (n, ...) -> (..., *a.shape[1:]), one gather with
+    no index normalisation (jnp indexing adds a wrap of negative indices to every read)."""
+    dims = jax.lax.GatherDimensionNumbers(offset_dims=tuple(range(idx.ndim, idx.ndim + a.ndim - 1)),
+                                          collapsed_slice_dims=(0,), start_index_map=(0,))
+    return jax.lax.gather(a, idx[..., None], dims, (1,) + a.shape[1:],
+                          mode=jax.lax.GatherScatterMode.PROMISE_IN_BOUNDS)
+
+
 def chart_lookup(dev, lay, theta, y):
     """Bilinear chart sample at theta (...,) rad, y (...,) m -> (r (...,) m, normal_in (..., 3) unit,
     valid (...,) in [0, 1]). Coordinates outside the chart clamp to its edge (valid tells). The grid's
@@ -40,10 +49,14 @@ def chart_lookup(dev, lay, theta, y):
     j0 = jnp.floor(fy).astype(jnp.int32)
     wt = ft - i0
     wy = fy - j0
+    # the four corners as flat indices into the (padded) grid, shared by every array read: in bounds by the
+    # clips above, so one plain gather each (a[i0, j0] traces index normalisation for every read)
+    n_cols = dev.chart_r.shape[1]
+    corners = [(i0 + di) * n_cols + (j0 + dj) for di in (0, 1) for dj in (0, 1)]
 
     def bil(a):
-        a00, a01 = a[i0, j0], a[i0, j0 + 1]
-        a10, a11 = a[i0 + 1, j0], a[i0 + 1, j0 + 1]
+        flat = a.reshape((-1,) + a.shape[2:])
+        a00, a01, a10, a11 = (rows_at(flat, c) for c in corners)
         if a.ndim == 3:
             wt_, wy_ = wt[..., None], wy[..., None]
         else:

@@ -130,17 +130,15 @@ def window_rows(dev, lay, theta, y):
     s = dev.row_arc[k0] + (ft - k0) * (dev.row_arc[k0 + 1] - dev.row_arc[k0])
     i = jnp.floor((s - dev.bucket_s0) / lay.bucket_ds).astype(jnp.int32)
     j = jnp.floor((y - dev.bucket_y0) / lay.bucket_dy).astype(jnp.int32)
-    reach = lay.row_reach
-    starts, counts = [], []
-    for k, half in enumerate(lay.row_half):
-        row = i + (k - reach)
-        row_ok = (row >= 0) & (row < lay.n_tb) & (j + half >= 0) & (j - half < lay.n_yb)
-        base = jnp.clip(row, 0, lay.n_tb - 1) * lay.n_yb
-        start = dev.row_offsets[base + jnp.clip(j - half, 0, lay.n_yb - 1)]
-        end = dev.row_offsets[base + jnp.clip(j + half, 0, lay.n_yb - 1) + 1]
-        starts.append(start)
-        counts.append(jnp.where(row_ok, end - start, 0))
-    return jnp.stack(starts), jnp.stack(counts)
+    # every row at once, the row offsets and half widths static arrays: one gather of R starts and one of R
+    # ends (a loop over the rows traced ~40 operations per row into every program that deposits)
+    half = np.asarray(lay.row_half, np.int32)
+    row = i + (np.arange(half.shape[0], dtype=np.int32) - lay.row_reach)
+    row_ok = (row >= 0) & (row < lay.n_tb) & (j + half >= 0) & (j - half < lay.n_yb)
+    base = jnp.clip(row, 0, lay.n_tb - 1) * lay.n_yb
+    start = dev.row_offsets[base + jnp.clip(j - half, 0, lay.n_yb - 1)]
+    end = dev.row_offsets[base + jnp.clip(j + half, 0, lay.n_yb - 1) + 1]
+    return start, jnp.where(row_ok, end - start, 0)
 
 
 def candidate_slots(dev, lay, theta, y):

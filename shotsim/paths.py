@@ -42,6 +42,15 @@ class PathVertices(NamedTuple):
     sigma: jax.Array
 
 
+def running_max(x):
+    """jax.lax.cummax of x (n,), the same values, differentiated as a gather: each output is the input it takes
+    its value from (the latest running maximum at or before it). jax's own cummax differentiates through an
+    associative scan, ~800 operations per call under reverse mode in every program that builds a path."""
+    held = jax.lax.stop_gradient(x)
+    record = jnp.where(held >= jax.lax.cummax(held), jnp.arange(x.shape[0]), 0)
+    return x[jax.lax.cummax(record)]
+
+
 def cross_section(dev, lay, y0, z_start_abs):
     """The section at y0 as an arc-length table over the chart theta grid.
 
@@ -60,9 +69,9 @@ def cross_section(dev, lay, y0, z_start_abs):
     # padding) are held at -1e3 below any start height, and the interpolations clamp as on each side alone.
     k = jnp.arange(theta.shape[0])
     split, n = dev.chart_split, dev.chart_n_theta.astype(jnp.int32)
-    z_up = jax.lax.cummax(jnp.where(k < split, z, -1e3))
+    z_up = running_max(jnp.where(k < split, z, -1e3))
     th_start = jnp.interp(z_start_abs, z_up, theta, right=theta[split - 1])
-    z_down = jax.lax.cummax(jnp.where((k >= split) & (k < n), z, -1e3)[::-1])
+    z_down = running_max(jnp.where((k >= split) & (k < n), z, -1e3)[::-1])
     th_end = jnp.where(z_start_abs < z[n - 1], theta[n - 1],
                        jnp.interp(z_start_abs, z_down, theta[::-1], right=theta[split]))
     s_start = jnp.interp(th_start, theta, s)

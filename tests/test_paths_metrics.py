@@ -242,3 +242,34 @@ def test_atan2_sq_matches_arctan2_with_finite_gradients():
     assert np.all(np.isfinite(gy2)) and np.all(np.isfinite(gx))
     # d/dx atan2(r, x) = -r / (r^2 + x^2); d/dy2 = x / (2 r (r^2 + x^2)) at r = 0.5, x = -0.5
     assert gx[2] == pytest.approx(-0.5 / 0.5, rel=1e-5) and gy2[2] == pytest.approx(-0.5 / (2 * 0.5 * 0.5), rel=1e-5)
+
+
+def test_running_max_is_cummax_with_a_gather_gradient():
+    """shotsim.paths.running_max (the sections' monotone heights): the same bits as jax.lax.cummax, ties and
+    the -1e3 padding included; its gradient is each output's cotangent sent to the input it took its value
+    from (the latest running maximum at or before it), which is also jax's own cummax gradient where there are
+    no ties. shotsim.geometry.rows_at: a plain a[idx]."""
+    from shotsim.geometry import rows_at
+    from shotsim.paths import running_max
+
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=64).astype(np.float32)
+    x[5:9] = x[4]                                                       # a plateau: ties with the running max
+    x[40:] = -1e3                                                       # the padding
+    got = np.asarray(jax.jit(running_max)(jnp.asarray(x)))
+    assert got.tobytes() == np.asarray(jax.lax.cummax(jnp.asarray(x))).tobytes()
+    w = rng.normal(size=64)
+    with jax.enable_x64(True):
+        g = np.asarray(jax.grad(lambda v: jnp.sum(jnp.asarray(w) * running_max(v)))(jnp.asarray(x, jnp.float64)))
+        want = np.zeros(64)
+        for i in range(64):
+            j = max(k for k in range(i + 1) if x[k] == x[:i + 1].max())
+            want[j] += w[i]
+        np.testing.assert_allclose(g, want, rtol=1e-12, atol=1e-12)
+        y = rng.normal(size=64)                                        # no ties: jax's cummax gradient
+        ref = jax.grad(lambda v: jnp.sum(jnp.asarray(w) * jax.lax.cummax(v)))(jnp.asarray(y))
+        got = jax.grad(lambda v: jnp.sum(jnp.asarray(w) * running_max(v)))(jnp.asarray(y))
+        np.testing.assert_allclose(np.asarray(got), np.asarray(ref), rtol=1e-12, atol=1e-12)
+    a = rng.normal(size=(50, 3)).astype(np.float32)
+    idx = rng.integers(0, 50, size=(4, 7)).astype(np.int32)
+    assert np.array_equal(np.asarray(rows_at(jnp.asarray(a), jnp.asarray(idx))), a[idx])
