@@ -17,7 +17,11 @@ patches only.
    leaves the patch's edge thinner (the per-m² rules judge it) and wastes less concrete.
 5. Speed: the layer a pass adds is linear in 1 / speed (its rebound on concrete reads the measured layer); each
    pass's speed puts its piece's missing volume in place on the patch's faces, within SPEED_RANGE_MPS (a piece
-   that needs more is passed several times).
+   that needs more is passed several times). Flow: the layer is linear in the pump's flow too. A deficit so
+   shallow that a pass at the top speed still lays more than it asks for would be over-filled; then the whole
+   touch-up's flow (one pump set-point for every pass: the plan records one) is turned down until the fastest
+   pass runs at the top speed, to at most FLOW_MIN_SHARE of the flow asked for (the pump's range), and the
+   passes are sized again at that flow.
 6. Predicted after: measured + the passes' deposit (shotsim.calibrate's layered model), judged by the Goal's
    mean and per-m² minimum and maximum; the concrete pumped against the missing volume plus its predicted
    rebound (over 1 - R, R the rebound at a perpendicular attack over the measured layer) and plus the
@@ -46,6 +50,7 @@ INSETS_M = (0.08, 0.12, 0.16, 0.2, 0.25)
 PASS_Y_MAX_M = 2.0
 OVERSPRAY_MAX = 0.01
 SPEED_RANGE_MPS = (0.05, 1.0)
+FLOW_MIN_SHARE = 0.25            # the lowest pump flow a touch-up turns down to, a share of the flow asked for
 UNIT_SPEED_MPS = 0.3
 DT_S = 0.2
 
@@ -197,7 +202,9 @@ def judge(scene, layer_m, goal, mask) -> dict:
 
 
 def plan_passes(sim, measured_m, target_m, mask, params, *, flow_lps: float) -> tuple:
-    """(passes [Pass], added (nf,) m mesh order) for a target (nf,) m over the measured layer (nf,) m (steps 2-5)."""
+    """(passes [Pass], added (nf,) m mesh order, fastest m/s) for a target (nf,) m over the measured layer (nf,) m
+    at the pump's flow_lps (steps 2-5); fastest: the highest speed a pass asked for before SPEED_RANGE_MPS
+    capped it (0 without passes)."""
     from planner.layer_cells import face_chart
     from shotsim.calibrate import predict_layer
 
@@ -205,7 +212,7 @@ def plan_passes(sim, measured_m, target_m, mask, params, *, flow_lps: float) -> 
     deficit = np.where(mask & np.isfinite(measured_m), np.maximum(target_m - np.nan_to_num(measured_m), 0.0), 0.0)
     layer0 = np.nan_to_num(measured_m)
     y_all = face_chart(scene.face_centroids, scene.axis_xz).y
-    out, added = [], np.zeros(scene.n_faces)
+    out, added, fastest = [], np.zeros(scene.n_faces), 0.0
     for k, patch in enumerate(patches(scene, deficit)):
         inside = np.zeros(scene.n_faces, bool)
         inside[patch] = True
@@ -217,31 +224,48 @@ def plan_passes(sim, measured_m, target_m, mask, params, *, flow_lps: float) -> 
                 dep = unit * scene.face_areas
                 if np.sum(dep[~inside]) <= OVERSPRAY_MAX * np.sum(dep):
                     break
-            p = _speed_pass(k, faces, inside, tcp, axis, unit, deficit, scene.face_areas, flow_lps, y_rng, s_rng)
+            p, wanted = _speed_pass(k, faces, inside, tcp, axis, unit, deficit, scene.face_areas, flow_lps, y_rng,
+                                    s_rng)
             if p is not None:
                 out.append(p)
                 added += unit * (UNIT_SPEED_MPS / p.speed_mps) * p.repeats
-    return out, added
+                fastest = max(fastest, wanted)
+    return out, added, fastest
+
+
+def passes_at_flow(sim, measured_m, target_m, mask, params, *, flow_lps: float, flow_min_lps: float) -> tuple:
+    """plan_passes at the pump's flow_lps, or (step 5) at the lower flow, down to flow_min_lps, at which the
+    fastest pass runs at the top of SPEED_RANGE_MPS instead of laying more than its deficit. Returns (passes,
+    added (nf,) m, the flow L/s they are sized for)."""
+    passes, added, fastest = plan_passes(sim, measured_m, target_m, mask, params, flow_lps=flow_lps)
+    top = SPEED_RANGE_MPS[1]
+    if fastest > top * (1.0 + 1e-9) and flow_lps > flow_min_lps:
+        flow_lps = max(float(flow_min_lps), flow_lps * top / fastest)
+        passes, added, _ = plan_passes(sim, measured_m, target_m, mask, params, flow_lps=flow_lps)
+    return passes, added, float(flow_lps)
 
 
 def _speed_pass(k, faces, inside, tcp, axis, unit, deficit, areas, flow_lps, y_rng, s_rng):
-    """The Pass of a piece's raster (step 5) from its layer at UNIT_SPEED_MPS, unit (nf,) m: the speed that puts
-    the piece's missing volume in place on its patch's faces (inside (nf,) bool); None where it lays nothing on
-    the piece."""
+    """(Pass, the speed it asked for m/s) of a piece's raster (step 5) from its layer at UNIT_SPEED_MPS, unit (nf,)
+    m: the speed that puts the piece's missing volume in place on its patch's faces (inside (nf,) bool), capped to
+    SPEED_RANGE_MPS; (None, 0) where it lays nothing on the piece."""
     if not np.any(unit[faces] > 1e-5):
-        return None
+        return None, 0.0
     factor = float(np.sum(deficit[faces] * areas[faces]) / max(np.sum(unit[inside] * areas[inside]), 1e-12))
-    speed = UNIT_SPEED_MPS / max(factor, 1e-9)
+    speed = wanted = UNIT_SPEED_MPS / max(factor, 1e-9)
     repeats = max(int(np.ceil(SPEED_RANGE_MPS[0] / speed - 1e-9)), 1)
     speed = min(speed * repeats, SPEED_RANGE_MPS[1])
     length = float(np.sum(np.linalg.norm(np.diff(tcp, axis=0), axis=1)))
     return Pass(k, faces, tcp, axis, float(speed), repeats, flow_lps * 1e-3 * repeats * length / speed,
-                y_rng, s_rng, float(np.sum(deficit[faces] * areas[faces])))
+                y_rng, s_rng, float(np.sum(deficit[faces] * areas[faces]))), float(wanted)
 
 
-def touchup(sim, measured_m, goal, params, *, mask=None, flow_lps: float = 4.0) -> dict:
+def touchup(sim, measured_m, goal, params, *, mask=None, flow_lps: float = 4.0,
+            flow_min_lps: float | None = None) -> dict:
     """Plan the touch-up of a measured layer (nf,) m mesh order (NaN: unmeasured) on sim's scene to meet goal
-    (steps 1-6). Returns {passes, target_m, predicted_m, before, after (judge), added_m3 (pumped), missing_m3,
+    (steps 1-6) with the pump at flow_lps L/s, turned down to flow_min_lps (default FLOW_MIN_SHARE x flow_lps;
+    flow_lps: never) for deficits too shallow for the top speed (step 5). Returns {passes, flow_lps (the flow
+    the passes are sized for), target_m, predicted_m, before, after (judge), added_m3 (pumped), missing_m3,
     missing_over_rebound_m3 (the missing volume over 1 - R of each face: plus its predicted rebound),
     missing_with_rebound_m3 (over the model's deposited share e (1 - R): the efficiency's loss too),
     in_place_m3}. TouchupError when the goal has no minimum, or when the predicted
@@ -254,14 +278,17 @@ def touchup(sim, measured_m, goal, params, *, mask=None, flow_lps: float = 4.0) 
     before = judge(scene, measured_m, goal, mask)
     if before["passes"]:
         z = np.zeros(scene.n_faces)
-        return {"passes": [], "target_m": z, "predicted_m": np.nan_to_num(measured_m), "before": before,
+        return {"passes": [], "flow_lps": float(flow_lps), "target_m": z, "predicted_m": np.nan_to_num(measured_m),
+                "before": before,
                 "after": before, "added_m3": 0.0, "missing_m3": 0.0, "missing_over_rebound_m3": 0.0,
                 "missing_with_rebound_m3": 0.0, "in_place_m3": 0.0}
     level = lo_cm / 100 + TARGET_MARGIN_M
     top = max(level, (mean_cm or 0.0) / 100 + TARGET_MARGIN_M)
+    floor = FLOW_MIN_SHARE * flow_lps if flow_min_lps is None else min(float(flow_min_lps), flow_lps)
     while True:
         target = np.full(scene.n_faces, level)
-        passes, added = plan_passes(sim, measured_m, target, mask, params, flow_lps=flow_lps)
+        passes, added, flow = passes_at_flow(sim, measured_m, target, mask, params, flow_lps=flow_lps,
+                                             flow_min_lps=floor)
         after_m = np.nan_to_num(measured_m) + added
         after = judge(scene, np.where(mask, after_m, np.nan), goal, mask)
         if after["passes"] or level >= top - 1e-12:
@@ -275,7 +302,8 @@ def touchup(sim, measured_m, goal, params, *, mask=None, flow_lps: float = 4.0) 
     r = face_rebound(scene, params, np.nan_to_num(measured_m))
     e = float(np.asarray(params.efficiency))
     missing = float(np.sum(deficit * a))
-    return {"passes": passes, "target_m": target, "predicted_m": after_m, "before": before, "after": after,
+    return {"passes": passes, "flow_lps": flow, "target_m": target, "predicted_m": after_m, "before": before,
+            "after": after,
             "added_m3": float(sum(p.volume_m3 for p in passes)), "missing_m3": missing,
             "missing_over_rebound_m3": float(np.sum(deficit * a / np.maximum(1.0 - r, 1e-3))),
             "missing_with_rebound_m3": float(np.sum(deficit * a / np.maximum(e * (1.0 - r), 1e-3))),

@@ -78,6 +78,7 @@ def executed_touchup(sim, measured_m, goal, params, *, judged, flow_lps: float =
     r = touchup(sim, measured_m, goal, params, flow_lps=flow_lps)
     if not r["passes"]:
         return r
+    flow_lps = r["flow_lps"]                    # the pump's one set-point for every round's passes (step 5)
     passes, ideal, tp, log = list(r["passes"]), r["predicted_m"] - layer0, None, []
     new, predicted = passes, r["after"]
     for k in range(1, max(int(rounds), 1) + 1):
@@ -102,7 +103,7 @@ def executed_touchup(sim, measured_m, goal, params, *, judged, flow_lps: float =
             break
         base = np.where(seen, layer0 + added, np.nan)
         try:                                    # the next round: what the executed plan left short
-            more = touchup(sim, base, goal, params, flow_lps=flow_lps)
+            more = touchup(sim, base, goal, params, flow_lps=flow_lps, flow_min_lps=flow_lps)
         except TouchupError:
             break
         if not more["passes"]:

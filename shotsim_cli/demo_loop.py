@@ -153,8 +153,8 @@ def calibrate_and_touch_up(d: dict, sim_dir: str, rs, require: str, *, say, comm
             shutil.rmtree(d["touchup"], ignore_errors=True)
     doc["plan_error"] = plan_error
     k = doc["concrete"]
-    say(f"touch-up {len(tu['passes'])} passes: {1000 * k['added_m3']:.1f} L pumped for {1000 * k['missing_m3']:.1f} L "
-        f"missing; predicted after: {'passes' if tu['after']['passes'] else 'FAILS'} {goal.describe()}")
+    say(f"touch-up {len(tu['passes'])} passes at {k['flow_lps']:.2f} L/s: {1000 * k['added_m3']:.1f} L pumped for "
+        f"{1000 * k['missing_m3']:.1f} L missing; predicted after: {'passes' if tu['after']['passes'] else 'FAILS'} {goal.describe()}")
     return c, doc, tu
 
 
@@ -222,7 +222,8 @@ def loop(root: str, sim_dir: str, run: dict, width_m: float, planned_h, executed
         stage("calibrated prediction: the executed log (fitted model)", jl(c.fitted_m), concrete_m3_per_m=first,
               note=", ".join(f"{k} {v:.3g}" for k, v in fit.values.items() if k in fit.free)),
         stage("after touch-up: predicted (fitted model)", jl(tu["predicted_m"]), concrete_m3_per_m=both,
-              note=f"{len(tu['passes'])} passes, {1000 * tu['added_m3']:.1f} L pumped; m³/m: both passes"),
+              note=f"{len(tu['passes'])} passes at {tu['flow_lps']:.2f} L/s, {1000 * tu['added_m3']:.1f} L pumped; "
+                   "m³/m: both passes"),
         stage("after touch-up: the plan as executed (fitted model)", jl(h_after_fit), concrete_m3_per_m=both,
               note="the passes joined into a plan, executed in virtual time" + (
                   f" (planned WITHOUT collision checks: {tu_doc['plan_error']})" if tu_doc.get("plan_error") else "")),

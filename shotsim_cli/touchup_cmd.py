@@ -37,7 +37,8 @@ def add_arguments(p) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="output directory (created)")
     add_model_argument(p)
     p.add_argument("--flow-lps", type=float, default=4.0, metavar="Q", help="pump flow of the touch-up passes, L/s "
-                   "(default: %(default)s)")
+                   "(default: %(default)s), turned down to a quarter of it where the deficits are too shallow for "
+                   "the passes' top speed (touchup.json's concrete.flow_lps)")
     p.add_argument("--no-collisions", action="store_true", help="skip the robot's collision checks")
     output.add_json_argument(p, "touchup.json")
     output.add_quiet_argument(p, "the after line")
@@ -156,7 +157,7 @@ def touchup_dir(measured_dir: str, out_dir: str, goal, model, params, *, flow_lp
     doc = {"measured": os.path.abspath(measured_dir), "require": goal.describe(), "before": r["before"],
            "after": r["after"], "executed": ran["executed"], "target_cm": float(r["target_m"].max() * 100),
            "concrete": {k: r[k] for k in ("added_m3", "missing_m3", "missing_with_rebound_m3", "in_place_m3",
-                                          "missing_over_rebound_m3")},
+                                          "missing_over_rebound_m3", "flow_lps")},
            "passes": [{"patch": p.patch, "faces": int(len(p.faces)), "targets": int(len(p.tcp)),
                        "speed_mps": p.speed_mps, "repeats": p.repeats, "volume_m3": p.volume_m3,
                        "missing_m3": p.missing_m3, "y_m": list(p.y_m), "s_m": list(p.s_m)} for p in r["passes"]],

@@ -88,6 +88,36 @@ def test_touchup_concrete_within_its_bound(planned):
     assert added[~patch].sum() <= OVERSPRAY_MAX * added.sum() + 1e-12
 
 
+def test_shallow_deficit_turns_the_pump_down(planned):
+    """A shallow patch: 5.8 cm in a 6.5 cm layer against min >= 6.1 cm per m² (a 6 mm deficit with the margin):
+    at 4 L/s a pass at the top speed lays about twice that. The touch-up turns the one pump set-point down
+    (FLOW_MIN_SHARE at most) until the fastest pass runs at the top speed; the concrete then keeps the strict
+    bound, where the pump held at 4 L/s (flow_min_lps = flow_lps) pumps more than twice it. A deep patch (the
+    module's) keeps the flow asked for."""
+    from planner import touchup as tu
+    from shotsim import SprayParams
+    from shotsim.goal import Goal
+
+    sim, h, wall, deep = planned
+    assert deep["flow_lps"] == 4.0
+    shallow = np.where(np.nan_to_num(h) == 0.015, 0.058, h)
+    goal, params = Goal.parse("mean>=6cm,min>=6.1cm/m2"), SprayParams.of(**PARAMS)
+    r = tu.touchup(sim, shallow, goal, params, mask=wall)
+    held = tu.touchup(sim, shallow, goal, params, mask=wall, flow_min_lps=4.0)
+    assert tu.FLOW_MIN_SHARE * 4.0 <= r["flow_lps"] < 4.0 and held["flow_lps"] == 4.0
+    top = tu.SPEED_RANGE_MPS[1]
+    assert max(p.speed_mps for p in r["passes"]) == pytest.approx(top, rel=1e-6)
+    assert max(p.speed_mps for p in held["passes"]) == top
+    for x in (r, held):
+        assert x["after"]["passes"], x["after"]
+    assert r["added_m3"] <= 1.2 * r["missing_over_rebound_m3"], r
+    assert held["added_m3"] > 2.0 * held["missing_over_rebound_m3"]
+    # each pass pumps its flow for its time: volume = flow x repeats x length / speed
+    for p in r["passes"]:
+        length = float(np.sum(np.linalg.norm(np.diff(p.tcp, axis=0), axis=1)))
+        assert p.volume_m3 == pytest.approx(r["flow_lps"] * 1e-3 * p.repeats * length / p.speed_mps, rel=1e-12)
+
+
 def test_touchup_passes_are_reachable_and_collision_free(planned, coarse_scene):
     from planner.touchup import robot_check
 
