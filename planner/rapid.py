@@ -254,6 +254,9 @@ def _header(plan: dict, robot, md: list[dict], sync: dict | None, *, split: bool
         L += [f"! PROC main loads {mods[0]} ... {mods[-1]} from {RAPID_DIR} in turn: copy them there.",
               f"CONST string sModDir := \"{RAPID_DIR}\";"]
     flow = flow_follow(plan)
+    nominal = (plan.get("params") or {}).get("flow_high")
+    if nominal is not None:     # what the crew sets the pump to (a touch-up turns it down for shallow deficits)
+        L.append(f"! The pump's nominal rate: {float(nominal):.2f} L/s (plan.json params.flow_high).")
     return L + (_sync_decl(sync) if sync else []) + (_flow_decl(flow) if flow else [])
 
 

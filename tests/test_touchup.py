@@ -200,6 +200,10 @@ def test_joined_plan_round_trips(joined):
     j = read_joints_csv(str(out / "joints.csv"))
     assert np.allclose(j["joints"], p.joints, atol=1e-8) and np.array_equal(j["spray"], p.spray)
     assert plan["unreachable"] == [] and doc["plan"]["unreachable"] == 0
+    # the pump's one set-point: the flow the passes are sized for, in plan.json and in the RAPID module's header
+    assert plan["params"]["flow_high"] == doc["concrete"]["flow_lps"]
+    mod = (out / "Shotcrete.mod").read_text()
+    assert f"! The pump's nominal rate: {doc['concrete']['flow_lps']:.2f} L/s (plan.json params.flow_high)." in mod
 
 
 def test_joined_plan_rapid_reads_as_the_plan(joined):
