@@ -15,9 +15,13 @@
   runs them on 2 workers, a file at a time each (pytest-xdist --dist loadfile --no-loadscope-reorder, so that
   xdist keeps this order), and longest-first keeps one worker from finishing a heavy file alone at the end.
 - SHOTSIM_TEST_COMPILE_REPORT=1 prints, after the run, the tests that spent the most time compiling
-  (tracing + lowering + XLA, from jax.monitoring events), to see where the suite's time goes.
+  (tracing + lowering + XLA, from jax.monitoring events) and the most CPU outside it (getrusage of the test's
+  process and of its waited-for children), to see where the suite's time goes. Under `make test` each xdist
+  worker writes its share beside the session's XLA cache and the controller prints them merged.
 """
+import json
 import os
+import resource
 import shutil
 from collections import defaultdict
 
@@ -31,6 +35,7 @@ _XLA_CACHE = _RUNTIME["test_cache"]
 
 _COMPILE_S = defaultdict(float)       # test nodeid -> seconds of jax compilation events
 _COMPILE_FN = defaultdict(lambda: [0.0, 0])   # "test nodeid | jit(fun)" -> [XLA seconds, compilations]
+_CPU_S = {}                           # test nodeid -> [own CPU s, children's CPU s]
 _CURRENT = ["(collection)"]
 _COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
                    "/jax/core/compile/backend_compile_duration")
@@ -74,14 +79,52 @@ def pytest_configure(config):
     monitoring.register_event_duration_secs_listener(on_duration)
 
 
+def _cpu_s() -> tuple:
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime, kids.ru_utime + kids.ru_stime
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
     _CURRENT[0] = item.nodeid
+    before = _cpu_s() if runtime.flag("SHOTSIM_TEST_COMPILE_REPORT") else None
     yield
+    if before is not None:
+        _CPU_S[item.nodeid] = [a - b for a, b in zip(_cpu_s(), before)]
     _CURRENT[0] = "(between tests)"
 
 
+def _report_dir():
+    """The folder the xdist workers write their report shares to: beside the session's XLA cache (None
+    without one)."""
+    cache = os.environ.get("JAX_COMPILATION_CACHE_DIR")
+    return cache.rstrip(os.sep) + "-report" if cache and runtime.flag("SHOTSIM_TEST_COMPILE_REPORT") else None
+
+
+def pytest_sessionfinish(session):
+    worker, folder = os.environ.get("PYTEST_XDIST_WORKER"), _report_dir()
+    if worker and folder and (_COMPILE_S or _CPU_S):
+        os.makedirs(folder, exist_ok=True)
+        with open(os.path.join(folder, f"{worker}.json"), "w") as fh:
+            json.dump({"compile": _COMPILE_S, "fn": _COMPILE_FN, "cpu": _CPU_S}, fh)
+
+
+def _merge_worker_reports():
+    folder = _report_dir()
+    if not folder or not os.path.isdir(folder):
+        return
+    for name in sorted(os.listdir(folder)):
+        with open(os.path.join(folder, name)) as fh:
+            share = json.load(fh)
+        _COMPILE_S.update(share["compile"])
+        _CPU_S.update(share["cpu"])
+        for key, rec in share["fn"].items():
+            _COMPILE_FN[key] = rec
+
+
 def pytest_terminal_summary(terminalreporter):
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        _merge_worker_reports()
     if not _COMPILE_S:
         return
     total = sum(_COMPILE_S.values())
@@ -91,11 +134,19 @@ def pytest_terminal_summary(terminalreporter):
     terminalreporter.write_line("XLA compilations by test and function (the 40 costliest):")
     for key, (secs, n) in sorted(_COMPILE_FN.items(), key=lambda kv: -kv[1][0])[:40]:
         terminalreporter.write_line(f"  {secs:7.1f} s {n:3d}x  {key}")
+    if _CPU_S:
+        cpu = sum(a + b for a, b in _CPU_S.values())
+        terminalreporter.write_line(f"test CPU: {cpu:.1f} s in all, of which compilation {total:.1f} s; the 25 tests "
+                                    "with the most CPU outside compilation (own + children's):")
+        rest = {k: a + b - _COMPILE_S.get(k, 0.0) for k, (a, b) in _CPU_S.items()}
+        for nodeid, secs in sorted(rest.items(), key=lambda kv: -kv[1])[:25]:
+            terminalreporter.write_line(f"  {secs:7.1f} s  {nodeid}")
 
 
 def pytest_unconfigure(config):
     if _XLA_CACHE:
         shutil.rmtree(_XLA_CACHE, ignore_errors=True)
+        shutil.rmtree(_XLA_CACHE.rstrip(os.sep) + "-report", ignore_errors=True)
 
 
 @pytest.fixture(autouse=True)
