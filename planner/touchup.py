@@ -21,7 +21,7 @@ patches only.
    shallow that a pass at the top speed still lays more than it asks for would be over-filled; then the whole
    touch-up's flow (one pump set-point for every pass: the plan records one) is turned down until the fastest
    pass runs at the top speed, to at most FLOW_MIN_SHARE of the flow asked for (the pump's range), and the
-   passes are sized again at that flow.
+   passes are sized again at that flow (their predicted layers scaled: the rasters are not predicted again).
 6. Predicted after: measured + the passes' deposit (shotsim.calibrate's layered model), judged by the Goal's
    mean and per-m² minimum and maximum; the concrete pumped against the missing volume plus its predicted
    rebound (over 1 - R, R the rebound at a perpendicular attack over the measured layer) and plus the
@@ -201,18 +201,37 @@ def judge(scene, layer_m, goal, mask) -> dict:
             "rules": {r["rule"]: r["pass"] for r in rep["rules"]}, "passes": rep["passes"]}
 
 
-def plan_passes(sim, measured_m, target_m, mask, params, *, flow_lps: float) -> tuple:
-    """(passes [Pass], added (nf,) m mesh order, fastest m/s) for a target (nf,) m over the measured layer (nf,) m
-    at the pump's flow_lps (steps 2-5); fastest: the highest speed a pass asked for before SPEED_RANGE_MPS
-    capped it (0 without passes)."""
+def plan_passes(sim, measured_m, target_m, mask, params, *, flow_lps: float, flow_min_lps: float | None = None) -> tuple:
+    """(passes [Pass], added (nf,) m mesh order, the flow L/s they are sized for) for a target (nf,) m over the
+    measured layer (nf,) m with the pump at flow_lps (steps 2-5), turned down to flow_min_lps (None: never) where
+    the fastest pass would ask for more than the top of SPEED_RANGE_MPS. The rasters' layers are predicted once
+    at flow_lps: a layer is linear in the flow, so a lower flow scales them."""
+    deficit, areas = _deficit(target_m, measured_m, mask), sim.scene.face_areas
+    rasters = _rasters(sim, measured_m, params, deficit, flow_lps)
+    passes, added, fastest = _sized(rasters, deficit, areas, flow_lps, 1.0)
+    top = SPEED_RANGE_MPS[1]
+    if flow_min_lps is not None and fastest > top * (1.0 + 1e-9) and flow_lps > flow_min_lps:
+        flow = max(float(flow_min_lps), flow_lps * top / fastest)
+        passes, added, _ = _sized(rasters, deficit, areas, flow, flow / flow_lps)
+        flow_lps = flow
+    return passes, added, float(flow_lps)
+
+
+def _deficit(target_m, measured_m, mask):
+    """(nf,) m target minus measured where positive, on the masked, measured faces (step 2)."""
+    return np.where(mask & np.isfinite(measured_m), np.maximum(target_m - np.nan_to_num(measured_m), 0.0), 0.0)
+
+
+def _rasters(sim, measured_m, params, deficit, flow_lps) -> list:
+    """Per piece of each patch (steps 3-4): (patch, faces, inside (nf,) bool, tcp, axis, unit (nf,) m its layer at
+    UNIT_SPEED_MPS and flow_lps, y range, s range), the inset chosen by overspray."""
     from planner.layer_cells import face_chart
     from shotsim.calibrate import predict_layer
 
     scene = sim.scene
-    deficit = np.where(mask & np.isfinite(measured_m), np.maximum(target_m - np.nan_to_num(measured_m), 0.0), 0.0)
     layer0 = np.nan_to_num(measured_m)
     y_all = face_chart(scene.face_centroids, scene.axis_xz).y
-    out, added, fastest = [], np.zeros(scene.n_faces), 0.0
+    out = []
     for k, patch in enumerate(patches(scene, deficit)):
         inside = np.zeros(scene.n_faces, bool)
         inside[patch] = True
@@ -224,25 +243,21 @@ def plan_passes(sim, measured_m, target_m, mask, params, *, flow_lps: float) -> 
                 dep = unit * scene.face_areas
                 if np.sum(dep[~inside]) <= OVERSPRAY_MAX * np.sum(dep):
                     break
-            p, wanted = _speed_pass(k, faces, inside, tcp, axis, unit, deficit, scene.face_areas, flow_lps, y_rng,
-                                    s_rng)
-            if p is not None:
-                out.append(p)
-                added += unit * (UNIT_SPEED_MPS / p.speed_mps) * p.repeats
-                fastest = max(fastest, wanted)
+            out.append((k, faces, inside, tcp, axis, unit, y_rng, s_rng))
+    return out
+
+
+def _sized(rasters, deficit, areas, flow_lps, scale) -> tuple:
+    """(passes, added (nf,) m, the fastest speed a pass asked for m/s) of the rasters at flow_lps, their layers
+    scaled by scale (flow_lps over the flow they were predicted at; step 5)."""
+    out, added, fastest = [], np.zeros(len(areas)), 0.0
+    for k, faces, inside, tcp, axis, unit, y_rng, s_rng in rasters:
+        p, wanted = _speed_pass(k, faces, inside, tcp, axis, unit * scale, deficit, areas, flow_lps, y_rng, s_rng)
+        if p is not None:
+            out.append(p)
+            added += unit * scale * (UNIT_SPEED_MPS / p.speed_mps) * p.repeats
+            fastest = max(fastest, wanted)
     return out, added, fastest
-
-
-def passes_at_flow(sim, measured_m, target_m, mask, params, *, flow_lps: float, flow_min_lps: float) -> tuple:
-    """plan_passes at the pump's flow_lps, or (step 5) at the lower flow, down to flow_min_lps, at which the
-    fastest pass runs at the top of SPEED_RANGE_MPS instead of laying more than its deficit. Returns (passes,
-    added (nf,) m, the flow L/s they are sized for)."""
-    passes, added, fastest = plan_passes(sim, measured_m, target_m, mask, params, flow_lps=flow_lps)
-    top = SPEED_RANGE_MPS[1]
-    if fastest > top * (1.0 + 1e-9) and flow_lps > flow_min_lps:
-        flow_lps = max(float(flow_min_lps), flow_lps * top / fastest)
-        passes, added, _ = plan_passes(sim, measured_m, target_m, mask, params, flow_lps=flow_lps)
-    return passes, added, float(flow_lps)
 
 
 def _speed_pass(k, faces, inside, tcp, axis, unit, deficit, areas, flow_lps, y_rng, s_rng):
@@ -287,8 +302,8 @@ def touchup(sim, measured_m, goal, params, *, mask=None, flow_lps: float = 4.0,
     floor = FLOW_MIN_SHARE * flow_lps if flow_min_lps is None else min(float(flow_min_lps), flow_lps)
     while True:
         target = np.full(scene.n_faces, level)
-        passes, added, flow = passes_at_flow(sim, measured_m, target, mask, params, flow_lps=flow_lps,
-                                             flow_min_lps=floor)
+        passes, added, flow = plan_passes(sim, measured_m, target, mask, params, flow_lps=flow_lps,
+                                          flow_min_lps=floor)
         after_m = np.nan_to_num(measured_m) + added
         after = judge(scene, np.where(mask, after_m, np.nan), goal, mask)
         if after["passes"] or level >= top - 1e-12:
@@ -298,7 +313,7 @@ def touchup(sim, measured_m, goal, params, *, mask=None, flow_lps: float = 4.0,
         raise TouchupError(f"no touch-up meets {goal.describe()}: the predicted layer after it has mean "
                            f"{after['mean_cm']:.2f} cm, per-m² minimum {after['min_m2_cm']:.2f} cm")
     a = scene.face_areas
-    deficit = np.where(mask, np.maximum(target - np.nan_to_num(measured_m), 0.0), 0.0)
+    deficit = _deficit(target, measured_m, mask)
     r = face_rebound(scene, params, np.nan_to_num(measured_m))
     e = float(np.asarray(params.efficiency))
     missing = float(np.sum(deficit * a))

@@ -337,8 +337,8 @@ class Goal:
         return v if self.target is None else np.abs(v - float(self.target))
 
     def miss(self, get, xp=None):
-        """(n,) the total miss: the sum over rules of gap / scale (0 where every rule holds): how far a set is
-        from meeting the goal (the lining chooser's and `select`'s measure). xp: numpy (default) or jnp."""
+        """(n,) the total miss: the sum over rules of gap / scale (0 where every rule holds): how far a set
+        is from meeting the goal (the lining chooser's and `select`'s measure). xp: numpy (default) or jnp."""
         total = 0.0
         for r in self.rules:
             total = total + r.gap(get(r.column), xp) / r.scale

@@ -7,7 +7,6 @@ a ladder (`batching.padded`: similar sizes share a compilation) and runs `run` (
 """
 from __future__ import annotations
 
-import copy
 import dataclasses
 import enum
 import functools
@@ -333,7 +332,8 @@ class Simulator:
     def with_params(self, params: SprayParams) -> "Simulator":
         """This Simulator with other spray parameters (host values; ModelError for values the model cannot use):
         the same prepared scene and compiled kernels, new traced values."""
-        other = copy.copy(self)
+        other = object.__new__(Simulator)          # a shallow copy: the same scene, layout and ladder
+        other.__dict__.update(self.__dict__)
         other.params = params.check(self.layout.model)
         other.dev = self.dev.with_params(device_mod.device_params(params))
         return other
