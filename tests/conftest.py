@@ -15,8 +15,9 @@
   runs them on 2 workers, a file at a time each (pytest-xdist --dist loadfile --no-loadscope-reorder, so that
   xdist keeps this order), and longest-first keeps one worker from finishing a heavy file alone at the end.
 - SHOTSIM_TEST_COMPILE_REPORT=1 prints, after the run, the tests that spent the most time compiling
-  (tracing + lowering + XLA, from jax.monitoring events) and the most CPU outside it (getrusage of the test's
-  process and of its waited-for children), to see where the suite's time goes. Under `make test` each xdist
+  (tracing + lowering + XLA, from jax.monitoring events), the three events' counts and seconds by duration (how
+  much is many small programs, how much a few large ones) and the most CPU outside compilation (getrusage of the
+  test's process and of its waited-for children), to see where the suite's time goes. Under `make test` each xdist
   worker writes its share beside the session's XLA cache and the controller prints them merged.
 """
 import json
@@ -36,6 +37,8 @@ _XLA_CACHE = _RUNTIME["test_cache"]
 _COMPILE_S = defaultdict(float)       # test nodeid -> seconds of jax compilation events
 _COMPILE_FN = defaultdict(lambda: [0.0, 0])   # "test nodeid | jit(fun)" -> [XLA seconds, compilations]
 _CPU_S = {}                           # test nodeid -> [own CPU s, children's CPU s]
+_BUCKETS_S = (0.05, 0.2, 1.0, 5.0, float("inf"))   # upper bounds of the compilation-duration histogram
+_HIST = defaultdict(lambda: [[0, 0.0] for _ in _BUCKETS_S])   # event -> per bucket [count, seconds]
 _CURRENT = ["(collection)"]
 _COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
                    "/jax/core/compile/backend_compile_duration")
@@ -72,6 +75,9 @@ def pytest_configure(config):
     def on_duration(name, secs, fun_name="?", **_):
         if name in _COMPILE_EVENTS:
             _COMPILE_S[_CURRENT[0]] += secs
+            cell = _HIST[name.rsplit("/", 1)[-1]][next(i for i, b in enumerate(_BUCKETS_S) if secs < b)]
+            cell[0] += 1
+            cell[1] += secs
         if name == _COMPILE_EVENTS[-1]:
             rec = _COMPILE_FN[f"{_CURRENT[0]} | {fun_name}"]
             rec[0] += secs
@@ -106,7 +112,7 @@ def pytest_sessionfinish(session):
     if worker and folder and (_COMPILE_S or _CPU_S):
         os.makedirs(folder, exist_ok=True)
         with open(os.path.join(folder, f"{worker}.json"), "w") as fh:
-            json.dump({"compile": _COMPILE_S, "fn": _COMPILE_FN, "cpu": _CPU_S}, fh)
+            json.dump({"compile": _COMPILE_S, "fn": _COMPILE_FN, "cpu": _CPU_S, "hist": _HIST}, fh)
 
 
 def _merge_worker_reports():
@@ -120,6 +126,10 @@ def _merge_worker_reports():
         _CPU_S.update(share["cpu"])
         for key, rec in share["fn"].items():
             _COMPILE_FN[key] = rec
+        for event, cells in share["hist"].items():
+            for mine, theirs in zip(_HIST[event], cells):
+                mine[0] += theirs[0]
+                mine[1] += theirs[1]
 
 
 def pytest_terminal_summary(terminalreporter):
@@ -131,6 +141,10 @@ def pytest_terminal_summary(terminalreporter):
     terminalreporter.write_line(f"jax compilation: {total:.1f} s in all; the 25 tests with the most:")
     for nodeid, secs in sorted(_COMPILE_S.items(), key=lambda kv: -kv[1])[:25]:
         terminalreporter.write_line(f"  {secs:7.1f} s  {nodeid}")
+    terminalreporter.write_line("compilation events by duration (count / seconds per bucket, upper bounds "
+                                f"{', '.join(f'{b:g} s' for b in _BUCKETS_S)}):")
+    for event, cells in sorted(_HIST.items()):
+        terminalreporter.write_line(f"  {event}: " + "  ".join(f"{n} / {s:.1f}" for n, s in cells))
     terminalreporter.write_line("XLA compilations by test and function (the 40 costliest):")
     for key, (secs, n) in sorted(_COMPILE_FN.items(), key=lambda kv: -kv[1][0])[:40]:
         terminalreporter.write_line(f"  {secs:7.1f} s {n:3d}x  {key}")

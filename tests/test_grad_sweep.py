@@ -21,9 +21,12 @@ BOX = {"speed": (0.3, 0.5), "radius": (0.1, 0.4), "frequency": (1.0, 4.0), "z_st
 
 
 @pytest.fixture(scope="module")
-def sim(coarse_scene):
+def sim(coarse_mesh):
+    """A Simulator of the CLI test's mesh (the scene `--mesh` loads): the library's lining sweep and the CLI's are
+    the same program (box, goal, starts, phase samples), so the CLI's compilations come from the XLA cache."""
+    from planner.scene_cache import load_scene_for
     from shotsim import Simulator
-    return Simulator(coarse_scene)
+    return Simulator(load_scene_for(str(coarse_mesh[0]))[0])
 
 
 def _cfg(**kw):
@@ -107,7 +110,7 @@ def test_lining_objective_sweep(sim, tmp_path):
 
     from sweeps import dataset, grad
 
-    cfg = _cfg(objective="lining", steps=3)
+    cfg = _cfg(objective="lining", steps=3, n_phases=2)          # the CLI test's sweep (its --phase-samples 2)
     assert cfg.names[-1] == "increment" and cfg.selection_goal().part == "lining"
     starts = np.array([[0.45, 0.3, 2.0, 0.5, 0.35], [0.35, 0.2, 3.0, 0.5, 0.6]])
     out = str(tmp_path / "gl")
@@ -250,9 +253,11 @@ def test_cli_grad_end_to_end_and_bad_input(coarse_mesh, work):
     mesh, _ = coarse_mesh
     out = work / "grad"
     base = ["sweep", "grad", "--mesh", mesh, "--path", "straight-circles", "--target-mean-cm", 2, "--tol-cm", 0.6,
-            "--min-coverage", 0.8, "--starts", 2, "--steps", 2, "--box", "speed=0.3:0.5", "--box", "radius=0.1:0.4",
-            "--box", "frequency=1:4", "--fixed", "dt=1", "--fixed", "points_per_circle=8", "--phase-samples", 2]
-    rc, so, se = call(base + ["--out", out, "-q"])
+            "--min-coverage", 0.8, "--starts", 2, "--steps", 3, "--box", "speed=0.3:0.5", "--box", "radius=0.1:0.4",
+            "--box", "frequency=1:4", "--box", "z_start=0.3:0.7", "--fixed", "dt=1", "--fixed", "points_per_circle=8",
+            "--phase-samples", 2]
+    run = ["--box", "increment=0.2:0.8"]                          # test_lining_objective_sweep's sweep: one program
+    rc, so, se = call(base + run + ["--out", out, "-q"])
     assert rc == 0, se
     assert so.startswith("grad done: 2 optimised") and so.count("\n") == 1, so
     side = pq.ParquetDataset(str(out / "grad")).read().to_pylist()
@@ -260,7 +265,7 @@ def test_cli_grad_end_to_end_and_bad_input(coarse_mesh, work):
         assert r["n_phases"] == 2 and r["nstd_phase_max"] >= r["nstd_phase_mean"] > 0
     rec = json.loads((out / "sweep.json").read_text())
     assert rec["kind"] == "grad" and rec["identity"]["definition"]["n_phases"] == 2
-    rc, so, se = call(base + ["--out", out, "--json"])                 # resume: nothing left
+    rc, so, se = call(base + run + ["--out", out, "--json"])           # resume: nothing left
     assert rc == 0, se
     s = json.loads(so)                                                 # --json: stdout is one JSON object
     assert (s["optimised"], s["evaluated"], s["starts"]) == (0, 0, 2) and "grad done: 0 optimised" in se
