@@ -13,6 +13,11 @@ TEST_STAMP := $(VENV)/.installed-test
 # pyproject.toml and installs and byte-compiles them on every core (pip compiles on one); without the
 # byte-compiling, the suite's first processes (Ray's workers, the CLI's children) would pay it instead.
 UV := $(BIN)/uv pip install --quiet --compile-bytecode --python $(BIN)/python
+# ... and the project's own packages (an editable install: uv compiles only what it puts into the venv), before
+# every run, so that no process compiles them from source (with PYTHONDONTWRITEBYTECODE set, every process did:
+# ~1.4 s of CPU for a process importing most of them, BENCHMARKS.md "Test suite"); up-to-date files are skipped
+PACKAGES := shotsim planner sweeps results robot_link shotsim_cli
+BYTECODE := $(BIN)/python -m compileall -q $(PACKAGES)
 
 $(DEMO_STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -25,6 +30,7 @@ $(TEST_STAMP): $(DEMO_STAMP)
 	touch $(TEST_STAMP)
 
 demo: $(DEMO_STAMP)
+	$(BYTECODE)
 	$(BIN)/python -m shotsim_cli.demo
 
 # the suite runs in TEST_WORKERS processes (pytest-xdist), one test file per worker at a time (module fixtures
@@ -32,6 +38,7 @@ demo: $(DEMO_STAMP)
 TEST_WORKERS ?= 2
 
 test: $(TEST_STAMP)
+	$(BYTECODE)
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
 
 # a plan's RAPID modules (default: the demo's, after `make demo`) as a controller reads them: tests/rapid_check.py
@@ -54,6 +61,7 @@ ISA_TESTS ?= tests/test_kernel.py tests/test_lining.py tests/test_schedule.py te
 ISA_LEVELS ?= SSE4_2 AVX AVX2 native
 
 test-isa: $(TEST_STAMP)
+	$(BYTECODE)
 	@set -e; for isa in $(ISA_LEVELS); do \
 		flags="--xla_backend_optimization_level=2"; \
 		[ "$$isa" = native ] || flags="--xla_cpu_max_isa=$$isa $$flags"; \

@@ -176,7 +176,11 @@ def m3c2_layer(before_points, after_points, centroids, normals, spec: MeasureSpe
         raise MeasureError("--method m3c2 needs py4dgeo: pip install 'shotsim[scan]'") from None
     import logging
 
-    logging.getLogger("py4dgeo").setLevel(logging.WARNING)      # its INFO lines go to stdout (--json)
+    log = logging.getLogger("py4dgeo")
+    log.setLevel(logging.WARNING)                               # its INFO lines go to stdout (--json)
+    for h in [h for h in log.handlers if isinstance(h, logging.FileHandler)]:
+        log.removeHandler(h)                                    # ... and every record to ./py4dgeo.log
+        h.close()
     e0 = py4dgeo.Epoch(np.ascontiguousarray(before_points, np.float64))
     e1 = py4dgeo.Epoch(np.ascontiguousarray(after_points, np.float64))
     algo = py4dgeo.M3C2(epochs=(e0, e1), corepoints=np.ascontiguousarray(centroids, np.float64),

@@ -94,6 +94,11 @@ def test_m3c2_agrees_within_5mm_per_m2(measured):
     d = d[np.isfinite(d)]
     assert len(d) >= 20 and np.abs(d).max() <= 0.005
     assert abs(doc2["layer"]["volume_m3"] / doc["layer"]["volume_m3"] - 1) < 0.02
+    # py4dgeo logs every record to ./py4dgeo.log by default: the measure (in this process) left it only stderr
+    import logging
+
+    handlers = logging.getLogger("py4dgeo").handlers
+    assert handlers and not any(isinstance(h, logging.FileHandler) for h in handlers), handlers
 
 
 @pytest.mark.parametrize("fmt", ["las", "e57", "mm"])
