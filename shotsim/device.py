@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import weakref
 
 import jax
 import jax.numpy as jnp
@@ -205,7 +204,6 @@ def _pad_rows(a, n: int, fill):
 
 
 RELIEF_STRIDE_M = 0.05       # the chart sampling (m) of the relief check
-_RELIEF = weakref.WeakKeyDictionary()      # scene -> {(radius, stride): relief_m}: once per scene
 
 
 def relief_m(scene: Scene, radius: float, *, stride_m: float = RELIEF_STRIDE_M) -> float:
@@ -213,7 +211,7 @@ def relief_m(scene: Scene, radius: float, *, stride_m: float = RELIEF_STRIDE_M) 
     aim point at a point within `radius` (chart distance) of it, at most over the wall above ground: the relief a
     footprint meets (0 or less on a plane or a concave wall). Numpy, sampled: aim points and offsets on the
     chart every ~stride_m along the 8 directions of its axes and diagonals (computed once per scene object)."""
-    known = _RELIEF.setdefault(scene, {})
+    known = scene.derived.setdefault("relief_m", {})           # {(radius, stride): relief_m}
     if (radius, stride_m) not in known:
         known[radius, stride_m] = _relief(scene, radius, stride_m)
     return known[radius, stride_m]

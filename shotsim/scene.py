@@ -16,6 +16,7 @@ Conventions (docs/design.md §3, §5):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import os
 
@@ -60,6 +61,12 @@ class Scene:
     ground_z: float = 0.0
     normal_radius: float = 0.1
     name: str = "mesh"
+
+    @functools.cached_property
+    def derived(self) -> dict:
+        """Values computed from this scene once and kept with it ({name: value}; device.relief_m's per radius):
+        gone with the scene, never saved."""
+        return {}
 
     @property
     def n_faces(self) -> int:
