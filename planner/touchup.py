@@ -8,24 +8,32 @@ patches only.
    exceeds MIN_DEFICIT_M, joined by 4-neighbour connectivity.
 4. Passes: a patch longer along the tunnel than PASS_Y_MAX_M is cut across the tunnel into equal pieces no
    longer than that (`pieces`), one pass each with its own car position, so that the robot reaches all of it
-   from there (the car stands behind each pass's centre). Each pass: horizontal rows ROW_M apart over its
-   piece, an inset inside the patch's edges (the spray's footprint reaches beyond the TCP; none at a cut, where
-   the neighbouring pass's rows go on), the TCP on the wall (the scene's chart), the attack axis along the inward
+   from there (the car stands behind each pass's centre). Each pass: horizontal rows over its piece, an inset
+   inside the patch's edges (the spray's footprint reaches beyond the TCP; none at a cut, where the
+   neighbouring pass's rows go on), the TCP on the wall (the scene's chart), the attack axis along the inward
    normal smoothed over AXIS_SMOOTH_M (the relief's bumps would turn the wrist and slow the robot), the pump
-   flowing continuously at `flow_lps`. The inset is the first of INSETS_M whose overspray (the pass's deposit
-   outside its patch, a share of all it deposits) is at most OVERSPRAY_MAX, else the last: a larger inset
-   leaves the patch's edge thinner (the per-m² rules judge it) and wastes less concrete.
-5. Speed: the layer a pass adds is linear in 1 / speed (its rebound on concrete reads the measured layer); each
-   pass's speed puts its piece's missing volume in place on the patch's faces, within SPEED_RANGE_MPS (a piece
-   that needs more is passed several times). Flow: the layer is linear in the pump's flow too. A deficit so
-   shallow that a pass at the top speed still lays more than it asks for would be over-filled; then the whole
-   touch-up's flow (one pump set-point for every pass: the plan records one) is turned down until the fastest
-   pass runs at the top speed, to at most FLOW_MIN_SHARE of the flow asked for (the pump's range), and the
-   passes are sized again at that flow (their predicted layers scaled: the rasters are not predicted again).
-6. Predicted after: measured + the passes' deposit (shotsim.calibrate's layered model), judged by the Goal's
-   mean and per-m² minimum and maximum; the concrete pumped against the missing volume plus its predicted
-   rebound (over 1 - R, R the rebound at a perpendicular attack over the measured layer) and plus the
-   efficiency's loss too (over the model's deposited share e (1 - R)).
+   flowing continuously. The inset is the first of INSETS_M whose overspray (the pass's deposit outside its
+   patch, a share of all it deposits) is at most OVERSPRAY_MAX, else the last: a larger inset leaves the
+   patch's edge thinner (the per-m² rules judge it) and wastes less concrete. The rows are the densest of
+   ROWS_M whose layer at the top speed and the lowest flow is at most the piece's mean deficit (a shallow
+   deficit gets rows further apart, up to about the footprint's radius, rather than a layer it does not need).
+5. Speed, following the deficit along the pass: the layer a pass adds is linear in its dwell (1 / speed; its
+   rebound on concrete reads the measured layer) and in the pump's flow. Each raster's dwell is piecewise
+   linear along it, knots at most HAT_M apart (`dwell_basis`: the layer of each knot's hat, one kernel call per
+   HAT_GROUP intervals); the dwell of every knot of every pass is the solution of one linear programme
+   (planner.touchup_lp): the least concrete pumped such that each patch gets its deficit volume, each thin
+   cell its own while that wastes less than it fills, and the Goal's minimum, mean and maximum rules hold
+   with a margin (the first of RULE_MARGINS_M whose predicted layer passes), each knot's speed within
+   SPEED_RANGE_MPS (a raster that needs more is run several times, back and forth, up to REPEATS_MAX). Flow:
+   one pump set-point for the whole touch-up (the plan records one), the highest of FLOW_SHARES of the flow
+   asked for (down to FLOW_MIN_SHARE, the pump's range) whose programme costs within FLOW_TOL of the least: a
+   shallow deficit that the top speed would over-fill gets a lower flow. Each pass's speeds (Pass.knots_mps,
+   KNOT_SUB knots per dwell interval) become its section's speed knots in the plan.
+6. Predicted after: measured + the passes' deposit as they run at their programmed speeds (`pass_steps`,
+   shotsim.calibrate's layered model), judged by the Goal's mean and per-m² minimum and maximum; the concrete
+   pumped against the missing volume plus its predicted rebound (over 1 - R, R the rebound at a perpendicular
+   attack over the measured layer) and plus the efficiency's loss too (over the model's deposited share
+   e (1 - R)).
 7. Robot, pose by pose (`robot_check`): every pass's TCP poses reachable and collision-free
    (planner.reach.reachable_mask with planner.collision), the car centred behind the patch as the default cell
    places it. The passes joined into one plan through the planner's joint-path search: planner.touchup_plan.
@@ -43,7 +51,7 @@ TARGET_MARGIN_M = 0.003
 TARGET_STEP_M = 0.005
 MIN_DEFICIT_M = 0.001
 PATCH_CELL_M = 0.25
-ROW_M = 0.15
+ROWS_M = (0.225, 0.3)           # the raster's row spacings, densest first (the footprint's radius: 0.23 m)
 POINT_M = 0.05
 AXIS_SMOOTH_M = 0.3
 INSETS_M = (0.08, 0.12, 0.16, 0.2, 0.25)
@@ -53,6 +61,13 @@ SPEED_RANGE_MPS = (0.05, 1.0)
 FLOW_MIN_SHARE = 0.25            # the lowest pump flow a touch-up turns down to, a share of the flow asked for
 UNIT_SPEED_MPS = 0.3
 DT_S = 0.2
+HAT_M = 0.3                      # the dwell knots' spacing along a raster (at most), m
+HAT_GROUP = 32                   # dwell intervals deposited per kernel call
+KNOT_SUB = 6                     # speed knots per dwell interval in the plan
+REPEATS_MAX = 8                  # traversals of one raster at most
+FLOW_SHARES = (1.0, 0.5, 0.25)   # the pump flows tried, shares of the flow asked for (down to the floor)
+FLOW_TOL = 0.02                  # a higher flow is kept while it pumps at most this share more
+RULE_MARGINS_M = (0.001, 0.002, 0.004)   # the margins over each rule's bound the programme tries, m
 
 
 class TouchupError(InputError):
@@ -60,9 +75,12 @@ class TouchupError(InputError):
 
 
 class Pass(NamedTuple):
-    """One patch's pass: patch (index), faces (k,) int the patch's faces, tcp, axis (n, 3) m / unit the TCP
-    polyline and attack axis, speed_mps, repeats (passes over it), volume_m3 pumped, y_m, s_m (lo, hi) of the
-    patch, missing_m3 (its deficit volume)."""
+    """One patch's pass: patch (index), faces (k,) int the piece's faces, tcp, axis (n, 3) m / unit the TCP
+    polyline and attack axis of one traversal, speed_mps (its top speed, m/s), repeats (traversals, back and
+    forth), volume_m3 pumped, y_m, s_m (lo, hi) of the piece, missing_m3 (its deficit volume), knots_mps (K,)
+    m/s the programmed TCP speed at K points equally spaced along the whole pass (every traversal: `traversal`),
+    the first at its start and the last at its end (planner.export.target_speeds' knots, times the plan's
+    speed)."""
     patch: int
     faces: np.ndarray
     tcp: np.ndarray
@@ -73,6 +91,7 @@ class Pass(NamedTuple):
     y_m: tuple
     s_m: tuple
     missing_m3: float
+    knots_mps: np.ndarray
 
 
 def min_rule_cm(goal) -> tuple:
@@ -84,10 +103,10 @@ def min_rule_cm(goal) -> tuple:
     return float(lo.value), None if mean is None else float(mean.value - (mean.tol if mean.op == "within" else 0.0))
 
 
-def patches(scene, deficit_m, *, cell_m: float = PATCH_CELL_M, min_deficit_m: float = MIN_DEFICIT_M) -> list:
-    """Connected thin patches of a deficit map (nf,) m: a list of face index arrays (step 3)."""
-    from scipy import ndimage
-
+def patch_cells(scene, deficit_m, *, cell_m: float = PATCH_CELL_M, min_deficit_m: float = MIN_DEFICIT_M) -> tuple:
+    """The cells of cell_m (m) of the unrolled wall (planner.layer_cells' chart) for a deficit map (nf,) m
+    (step 3): (cell (nf,) int each face's cell, flat index i * n_j + j; thin (n_i, n_j) bool the cells whose
+    area-weighted mean deficit exceeds min_deficit_m)."""
     from planner.layer_cells import face_chart
 
     ch = face_chart(scene.face_centroids, scene.axis_xz)
@@ -98,9 +117,16 @@ def patches(scene, deficit_m, *, cell_m: float = PATCH_CELL_M, min_deficit_m: fl
     num, den = np.zeros(shape), np.zeros(shape)
     np.add.at(num, (i, j), a * deficit_m)
     np.add.at(den, (i, j), a)
-    thin = num / np.maximum(den, 1e-12) > min_deficit_m
+    return i * shape[1] + j, num / np.maximum(den, 1e-12) > min_deficit_m
+
+
+def patches(scene, deficit_m, *, cell_m: float = PATCH_CELL_M, min_deficit_m: float = MIN_DEFICIT_M) -> list:
+    """Connected thin patches of a deficit map (nf,) m: a list of face index arrays (step 3)."""
+    from scipy import ndimage
+
+    cell, thin = patch_cells(scene, deficit_m, cell_m=cell_m, min_deficit_m=min_deficit_m)
     lab, n = ndimage.label(thin)
-    face_lab = lab[i, j]
+    face_lab = lab.reshape(-1)[cell]
     return [np.flatnonzero((face_lab == k) & (deficit_m > 0)) for k in range(1, n + 1)]
 
 
@@ -125,23 +151,23 @@ def pieces(y_m, max_m: float = PASS_Y_MAX_M) -> list:
             for i in range(n) if np.any(k == i)]
 
 
-def pass_path(scene, faces, inset_m: float = INSETS_M[0], cuts: tuple = (None, None)) -> tuple:
-    """(tcp (n, 3), axis (n, 3), s range, y range) of a patch's raster (step 4): rows of constant arc s ROW_M apart,
-    inset_m (m) inside the patch's arc extent, each row over the y extent of the patch's faces within ROW_M / 2 of
-    it (inset_m inside it, except at a cut: cuts (y_lo, y_hi) m or None, the row then runs to the cut),
-    alternating in direction."""
+def pass_path(scene, faces, inset_m: float = INSETS_M[0], cuts: tuple = (None, None), row_m: float = ROWS_M[0]) -> tuple:
+    """(tcp (n, 3), axis (n, 3), s range, y range) of a patch's raster (step 4): rows of constant arc s at most
+    row_m (m) apart, inset_m (m) inside the patch's arc extent, each row over the y extent of the patch's faces
+    within row_m / 2 of it (inset_m inside it, except at a cut: cuts (y_lo, y_hi) m or None, the row then runs to
+    the cut), alternating in direction."""
     from planner.layer_cells import face_chart
 
     ch = face_chart(scene.face_centroids, scene.axis_xz)
     s, y = ch.s[faces], ch.y[faces]
     s_lo, s_hi = s.min() + inset_m, s.max() - inset_m
-    n_rows = max(int(np.ceil((s_hi - s_lo) / ROW_M)), 1)
+    n_rows = max(int(np.ceil((s_hi - s_lo) / row_m)), 1)
     rows = np.linspace(s_lo, s_hi, n_rows + 1) if s_hi > s_lo else np.array([0.5 * (s.min() + s.max())])
     order = np.argsort(ch.s)
     y_min, y_max = scene.y_range[0] + 0.05, scene.y_range[1] - 0.05
     pts_s, pts_y = [], []
     for r, sv in enumerate(rows):
-        band = np.abs(s - sv) <= 0.5 * ROW_M
+        band = np.abs(s - sv) <= 0.5 * row_m
         if not band.any():
             continue
         lo = max(y[band].min() + inset_m, y_min) if cuts[0] is None else max(cuts[0], y_min)
@@ -167,15 +193,42 @@ def smooth_axes(points, normals, radius_m: float = AXIS_SMOOTH_M) -> np.ndarray:
     return m / np.linalg.norm(m, axis=1, keepdims=True)
 
 
-def _steps(tcp, axis, speed: float, flow_lps: float, repeats: int = 1):
-    """shotsim.executed.ExecutedSteps of a polyline run `repeats` times at speed (m/s), the pump flowing."""
+def traversal(n: int, repeats: int) -> np.ndarray:
+    """(m,) int: the point indices of a polyline of n points run `repeats` times back and forth, the turning
+    point not repeated (m = n + (repeats - 1) (n - 1))."""
+    idx = [np.arange(n)] + [(np.arange(n)[::-1] if r % 2 else np.arange(n))[1:] for r in range(1, repeats)]
+    return np.concatenate(idx)
+
+
+def pass_polyline(p) -> tuple:
+    """(tcp (m, 3), axis (m, 3), speed (m - 1,) m/s) of a whole pass (every traversal): the programmed speed of
+    the move ending at each point, p.knots_mps read at the point's share of the pass's length (as the plan's
+    targets get theirs: planner.export.target_speeds)."""
+    idx = traversal(len(p.tcp), p.repeats)
+    tcp, axis = p.tcp[idx], p.axis[idx]
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(tcp, axis=0), axis=1))]
+    sigma = s / max(s[-1], 1e-12)
+    v = np.interp(sigma, np.linspace(0.0, 1.0, len(p.knots_mps)), p.knots_mps)
+    return tcp, axis, v[1:]
+
+
+def _steps(tcp, axis, speed, flow_lps: float):
+    """shotsim.executed.ExecutedSteps of a polyline (n, 3) run at speed (m/s, one per segment (n - 1,) or one for
+    all), the pump flowing flow_lps."""
     from shotsim.executed import executed_steps, planned_log
 
-    if repeats > 1:
-        idx = np.concatenate([np.arange(len(tcp)) if r % 2 == 0 else np.arange(len(tcp))[::-1] for r in range(repeats)])
-        tcp, axis = tcp[idx], axis[idx]
     t, p, a, s = planned_log(tcp, axis, speed=speed)
     return executed_steps(t, p, a, s, dt=DT_S, period=1.0, duty=1.0, flow_high=flow_lps)
+
+
+def pass_steps(passes, flow_lps: float):
+    """shotsim.executed.ExecutedSteps of passes [Pass] run one after the other at their programmed speeds
+    (pass_polyline), the pump flowing flow_lps L/s while they spray (the ideal execution of step 6)."""
+    from shotsim.executed import ExecutedSteps
+
+    parts = [_steps(*pass_polyline(p), flow_lps) for p in passes]
+    cat = lambda k: np.concatenate([getattr(x, k) for x in parts])
+    return ExecutedSteps(cat("tcp"), cat("axis"), cat("volume"), cat("t_s"), cat("speed"), parts[0].t_on)
 
 
 def face_rebound(scene, params, layer_m) -> np.ndarray:
@@ -201,20 +254,78 @@ def judge(scene, layer_m, goal, mask) -> dict:
             "rules": {r["rule"]: r["pass"] for r in rep["rules"]}, "passes": rep["passes"]}
 
 
-def plan_passes(sim, measured_m, target_m, mask, params, *, flow_lps: float, flow_min_lps: float | None = None) -> tuple:
-    """(passes [Pass], added (nf,) m mesh order, the flow L/s they are sized for) for a target (nf,) m over the
-    measured layer (nf,) m with the pump at flow_lps (steps 2-5), turned down to flow_min_lps (None: never) where
-    the fastest pass would ask for more than the top of SPEED_RANGE_MPS. The rasters' layers are predicted once
-    at flow_lps: a layer is linear in the flow, so a lower flow scales them."""
-    deficit, areas = _deficit(target_m, measured_m, mask), sim.scene.face_areas
-    rasters = _rasters(sim, measured_m, params, deficit, flow_lps)
-    passes, added, fastest = _sized(rasters, deficit, areas, flow_lps, 1.0)
-    top = SPEED_RANGE_MPS[1]
-    if flow_min_lps is not None and fastest > top * (1.0 + 1e-9) and flow_lps > flow_min_lps:
-        flow = max(float(flow_min_lps), flow_lps * top / fastest)
-        passes, added, _ = _sized(rasters, deficit, areas, flow, flow / flow_lps)
-        flow_lps = flow
-    return passes, added, float(flow_lps)
+class Raster(NamedTuple):
+    """A piece's raster (steps 3-4) and its dwell basis (step 5): patch (index), faces (k,) int the piece's
+    faces, tcp, axis (n, 3) the polyline, y_m, s_m (lo, hi) of the piece, hats scipy.sparse csc (nf, K) m: the
+    layer of dwell knot j (arc j L / (K - 1) of the raster's length L, HAT_M apart or less): the raster at
+    UNIT_SPEED_MPS and the flow it was predicted at, each step's volume weighted by the hat of knot j (1 at
+    it, linear to 0 at its neighbours; the hats sum to the whole raster at UNIT_SPEED_MPS), hat_m3 (K,) the
+    volume each hat pumps; spill (K,) m^3 or None: each hat's deposit off its patch less OVERSPRAY_MAX of all it
+    deposits, for a raster whose inset met OVERSPRAY_MAX (its programme's row: the sum with the dwell <= 0)."""
+    patch: int
+    faces: np.ndarray
+    tcp: np.ndarray
+    axis: np.ndarray
+    y_m: tuple
+    s_m: tuple
+    hats: object
+    hat_m3: np.ndarray
+    spill: np.ndarray | None = None
+
+
+def dwell_basis(sim, tcp, axis, params, layer0_m, flow_lps: float) -> tuple:
+    """(hats scipy.sparse csc (nf, K) m, hat_m3 (K,) m^3) of a raster polyline tcp, axis (n, 3) over the layer
+    layer0_m (nf,) m with params (Raster's hats: one shotsim.calibrate.deposit_sets call, a set per interval
+    between two knots, two volume columns: its steps' shares of the knots at either end)."""
+    from scipy import sparse
+
+    from shotsim.calibrate import deposit_sets
+
+    steps = _steps(tcp, axis, UNIT_SPEED_MPS, flow_lps)
+    length = float(np.sum(np.linalg.norm(np.diff(tcp, axis=0), axis=1)))
+    K = max(int(np.ceil(length / HAT_M - 1e-9)), 1) + 1
+    u = np.clip(UNIT_SPEED_MPS * (steps.t_s - steps.t_on), 0.0, length) / max(length, 1e-12) * (K - 1)
+    j = np.minimum(np.floor(u).astype(np.int64), K - 2)
+    f = u - j
+    vols = steps.volume[:, None] * np.stack([1.0 - f, f], axis=1)
+    rows, cols, vals = [], [], []
+    for g, (faces, h) in enumerate(deposit_sets(sim, steps.tcp, steps.axis, vols, j, K - 1, params, layer0_m,
+                                                group=HAT_GROUP)):
+        for col in range(2):                       # column 0: the interval's start knot, 1: its end knot
+            q, n = np.nonzero(h[:, :, col])
+            rows.append(faces[q])
+            cols.append(g * HAT_GROUP + n + col)
+            vals.append(h[q, n, col].astype(np.float64))
+    hats = sparse.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                             shape=(sim.scene.n_faces, K))
+    return hats, np.bincount(j, vols[:, 0], K) + np.bincount(j + 1, vols[:, 1], K)
+
+
+def plan_passes(sim, measured_m, target_m, mask, params, goal, *, flow_lps: float, flow_min_lps: float | None = None,
+                margins_m: tuple = RULE_MARGINS_M) -> tuple:
+    """(passes [Pass], added (nf,) m mesh order (their layer, predicted as they run: pass_steps over the
+    measured layer), the flow L/s they are sized for, after: judge of the layer with them) for a target (nf,) m
+    over the measured layer (nf,) m with the pump at flow_lps, turned down to flow_min_lps (None: never) where
+    that lays less concrete (steps 2-6). The goal's rules are the programme's (planner.touchup_lp.rule_rows) at
+    the first margin of margins_m (m) whose predicted layer passes the goal on mask (the last otherwise)."""
+    from planner.touchup_lp import rule_rows
+    from shotsim.calibrate import predict_layer
+
+    scene, layer0 = sim.scene, np.nan_to_num(measured_m)
+    deficit = _deficit(target_m, measured_m, mask)
+    floor = flow_lps if flow_min_lps is None else min(float(flow_min_lps), flow_lps)
+    rasters = _rasters(sim, measured_m, params, deficit, flow_lps, floor / flow_lps)
+    if not rasters:
+        return [], np.zeros(scene.n_faces), float(flow_lps), judge(scene, measured_m, goal, mask)
+    cells, groups = patch_cells(scene, deficit), patches(scene, deficit)
+    for margin in margins_m:
+        rows = rule_rows(scene, measured_m, mask, goal, deficit, cells, groups, margin_m=margin)
+        passes, flow = _sized(rasters, rows, deficit, scene.face_areas, flow_lps, flow_min_lps)
+        added = predict_layer(sim, pass_steps(passes, flow), params, layer0)
+        after = judge(scene, np.where(mask, layer0 + added, np.nan), goal, mask)
+        if after["passes"]:
+            break
+    return passes, added, flow, after
 
 
 def _deficit(target_m, measured_m, mask):
@@ -222,57 +333,107 @@ def _deficit(target_m, measured_m, mask):
     return np.where(mask & np.isfinite(measured_m), np.maximum(target_m - np.nan_to_num(measured_m), 0.0), 0.0)
 
 
-def _rasters(sim, measured_m, params, deficit, flow_lps) -> list:
-    """Per piece of each patch (steps 3-4): (patch, faces, inside (nf,) bool, tcp, axis, unit (nf,) m its layer at
-    UNIT_SPEED_MPS and flow_lps, y range, s range), the inset chosen by overspray."""
+def _rasters(sim, measured_m, params, deficit, flow_lps: float, floor_share: float = 1.0) -> list:
+    """[Raster] per piece of each patch (steps 3-4), the inset chosen by overspray, the rows the densest of ROWS_M
+    whose layer at the top speed and the lowest flow (floor_share of flow_lps) is at most the piece's mean
+    deficit (the widest otherwise), the dwell basis at flow_lps over the measured layer."""
     from planner.layer_cells import face_chart
-    from shotsim.calibrate import predict_layer
 
     scene = sim.scene
-    layer0 = np.nan_to_num(measured_m)
+    layer0, a = np.nan_to_num(measured_m), scene.face_areas
     y_all = face_chart(scene.face_centroids, scene.axis_xz).y
+    thinnest = floor_share * UNIT_SPEED_MPS / SPEED_RANGE_MPS[1]          # the least dwell: top speed, lowest flow
     out = []
     for k, patch in enumerate(patches(scene, deficit)):
         inside = np.zeros(scene.n_faces, bool)
         inside[patch] = True
         for sel, cuts in pieces(y_all[patch], PASS_Y_MAX_M):
             faces = patch[sel]
-            for inset in INSETS_M:
-                tcp, axis, s_rng, y_rng = pass_path(scene, faces, inset, cuts)
-                unit = predict_layer(sim, _steps(tcp, axis, UNIT_SPEED_MPS, flow_lps), params, layer0)
-                dep = unit * scene.face_areas
-                if np.sum(dep[~inside]) <= OVERSPRAY_MAX * np.sum(dep):
+            need = float(np.sum(deficit[faces] * a[faces]) / np.sum(a[faces]))
+            for row in ROWS_M:
+                for inset in INSETS_M:
+                    tcp, axis, s_rng, y_rng = pass_path(scene, faces, inset, cuts, row)
+                    hats, hat_m3 = dwell_basis(sim, tcp, axis, params, layer0, flow_lps)
+                    unit = np.asarray(hats.sum(axis=1)).reshape(-1)
+                    if np.sum(unit[~inside] * a[~inside]) <= OVERSPRAY_MAX * np.sum(unit * a):
+                        break
+                if thinnest * np.sum(unit[faces] * a[faces]) / np.sum(a[faces]) <= need:
                     break
-            out.append((k, faces, inside, tcp, axis, unit, y_rng, s_rng))
+            if np.any(unit[faces] > 1e-5):
+                dep = hats.T @ (a * np.where(inside, -OVERSPRAY_MAX, 1.0 - OVERSPRAY_MAX))
+                tight = np.sum(unit[~inside] * a[~inside]) <= OVERSPRAY_MAX * np.sum(unit * a)
+                out.append(Raster(k, faces, tcp, axis, y_rng, s_rng, hats, hat_m3, dep if tight else None))
     return out
 
 
-def _sized(rasters, deficit, areas, flow_lps, scale) -> tuple:
-    """(passes, added (nf,) m, the fastest speed a pass asked for m/s) of the rasters at flow_lps, their layers
-    scaled by scale (flow_lps over the flow they were predicted at; step 5)."""
-    out, added, fastest = [], np.zeros(len(areas)), 0.0
-    for k, faces, inside, tcp, axis, unit, y_rng, s_rng in rasters:
-        p, wanted = _speed_pass(k, faces, inside, tcp, axis, unit * scale, deficit, areas, flow_lps, y_rng, s_rng)
-        if p is not None:
-            out.append(p)
-            added += unit * scale * (UNIT_SPEED_MPS / p.speed_mps) * p.repeats
-            fastest = max(fastest, wanted)
-    return out, added, fastest
+def _solve_at(rasters, rows, G, cost, share: float):
+    """The programme at a flow share (step 5): planner.touchup_lp.solve with each raster's dwell within the
+    speed range at that flow, then again with the repeats the first solution needs. (Solution, repeats (n,))."""
+    from planner.touchup_lp import solve
+
+    c_lo, c_hi = share * UNIT_SPEED_MPS / SPEED_RANGE_MPS[1], share * UNIT_SPEED_MPS / SPEED_RANGE_MPS[0]
+    from scipy import sparse
+
+    sizes = [r.hats.shape[1] for r in rasters]
+    reps = np.ones(len(rasters), np.int64)
+    starts = np.r_[0, np.cumsum(sizes)]
+    pairs = np.concatenate([np.c_[np.arange(a, b - 1), np.arange(a + 1, b)] for a, b in zip(starts[:-1], starts[1:])])
+    tight = [i for i, r in enumerate(rasters) if r.spill is not None]
+    spill = sparse.csr_matrix((np.concatenate([rasters[i].spill for i in tight] or [np.zeros(0)]),
+                               (np.repeat(np.arange(len(tight)), [sizes[i] for i in tight]).astype(np.int64),
+                                np.concatenate([np.arange(starts[i], starts[i + 1]) for i in tight] or [np.zeros(0, int)]))),
+                              shape=(len(tight), int(starts[-1])))
+    for attempt in range(2):
+        lo = np.repeat(c_lo * reps, sizes)
+        hi = np.repeat(c_hi * (reps if attempt else np.full(len(rasters), REPEATS_MAX)), sizes)
+        sol = solve(rows, G, cost, lo, hi, spill, pairs)
+        if attempt:
+            break
+        top = np.array([x.max() for x in np.split(sol.x, np.cumsum(sizes)[:-1])])
+        reps = np.maximum(np.ceil(top / c_hi - 1e-9).astype(np.int64), 1)
+        if np.all(reps == 1):
+            break
+    return sol, reps
 
 
-def _speed_pass(k, faces, inside, tcp, axis, unit, deficit, areas, flow_lps, y_rng, s_rng):
-    """(Pass, the speed it asked for m/s) of a piece's raster (step 5) from its layer at UNIT_SPEED_MPS, unit (nf,)
-    m: the speed that puts the piece's missing volume in place on its patch's faces (inside (nf,) bool), capped to
-    SPEED_RANGE_MPS; (None, 0) where it lays nothing on the piece."""
-    if not np.any(unit[faces] > 1e-5):
-        return None, 0.0
-    factor = float(np.sum(deficit[faces] * areas[faces]) / max(np.sum(unit[inside] * areas[inside]), 1e-12))
-    speed = wanted = UNIT_SPEED_MPS / max(factor, 1e-9)
-    repeats = max(int(np.ceil(SPEED_RANGE_MPS[0] / speed - 1e-9)), 1)
-    speed = min(speed * repeats, SPEED_RANGE_MPS[1])
-    length = float(np.sum(np.linalg.norm(np.diff(tcp, axis=0), axis=1)))
-    return Pass(k, faces, tcp, axis, float(speed), repeats, flow_lps * 1e-3 * repeats * length / speed,
-                y_rng, s_rng, float(np.sum(deficit[faces] * areas[faces]))), float(wanted)
+def _sized(rasters, rows, deficit, areas, flow_lps: float, flow_min_lps: float | None) -> tuple:
+    """(passes [Pass], flow L/s) of the rasters (step 5): the programme at each flow share of FLOW_SHARES down
+    to flow_min_lps, the largest share within FLOW_TOL of the least concrete of them; each raster's dwell made
+    its speeds (Pass.knots_mps, KNOT_SUB knots per dwell interval)."""
+    from scipy import sparse
+
+    G = sparse.hstack([r.hats for r in rasters]).tocsc()
+    cost = np.concatenate([r.hat_m3 for r in rasters])
+    floor = flow_lps if flow_min_lps is None else min(float(flow_min_lps), flow_lps)
+    shares = [q for q in FLOW_SHARES if q * flow_lps >= floor * (1 - 1e-9)] or [1.0]
+    if floor < flow_lps and not any(abs(q * flow_lps - floor) < 1e-9 for q in shares):
+        shares.append(floor / flow_lps)
+    tried = [(q, *_solve_at(rasters, rows, G, cost, q)) for q in shares]
+    best = min(sol.objective_m3 for _, sol, _ in tried)
+    share, sol, reps = next(t for t in tried if t[1].objective_m3 <= (1 + FLOW_TOL) * best)
+    flow = share * flow_lps
+    out, at = [], 0
+    for r, R in zip(rasters, reps):
+        K = r.hats.shape[1]
+        x = sol.x[at:at + K]
+        at += K
+        out.append(_pass_of(r, x, int(R), share, flow, deficit, areas))
+    return out, float(flow)
+
+
+def _pass_of(r: Raster, x, repeats: int, share: float, flow_lps: float, deficit, areas) -> Pass:
+    """A Pass of a raster from its dwell coefficients x (K,) at a flow share, run `repeats` times: the speed
+    R share UNIT_SPEED_MPS / c(l) at KNOT_SUB knots per dwell interval (c the dwell, linear between its knots)."""
+    K = len(x)
+    l_out = np.linspace(0.0, 1.0, (K - 1) * KNOT_SUB + 1)
+    c = np.interp(l_out, np.linspace(0.0, 1.0, K), x)
+    v = np.clip(repeats * share * UNIT_SPEED_MPS / np.maximum(c, 1e-12), *SPEED_RANGE_MPS)
+    knots = np.concatenate([v] + [(v[::-1] if k % 2 else v)[1:] for k in range(1, repeats)])
+    p = Pass(r.patch, r.faces, r.tcp, r.axis, float(v.max()), repeats, 0.0, r.y_m, r.s_m,
+             float(np.sum(deficit[r.faces] * areas[r.faces])), knots)
+    tcp, _, speed = pass_polyline(p)
+    t = float(np.sum(np.linalg.norm(np.diff(tcp, axis=0), axis=1) / speed))
+    return p._replace(volume_m3=flow_lps * 1e-3 * t)
 
 
 def touchup(sim, measured_m, goal, params, *, mask=None, flow_lps: float = 4.0,
@@ -302,10 +463,9 @@ def touchup(sim, measured_m, goal, params, *, mask=None, flow_lps: float = 4.0,
     floor = FLOW_MIN_SHARE * flow_lps if flow_min_lps is None else min(float(flow_min_lps), flow_lps)
     while True:
         target = np.full(scene.n_faces, level)
-        passes, added, flow = plan_passes(sim, measured_m, target, mask, params, flow_lps=flow_lps,
-                                          flow_min_lps=floor)
+        passes, added, flow, after = plan_passes(sim, measured_m, target, mask, params, goal, flow_lps=flow_lps,
+                                                 flow_min_lps=floor)
         after_m = np.nan_to_num(measured_m) + added
-        after = judge(scene, np.where(mask, after_m, np.nan), goal, mask)
         if after["passes"] or level >= top - 1e-12:
             break
         level = min(level + TARGET_STEP_M, top)

@@ -17,8 +17,9 @@
    forearm along the tunnel) or through the joint-space midpoint with the wrist folded; then those two safe
    poses alone. The first free route's vias are written into the plan (run before the car moves, spray off,
    as joint moves); none free raises TransitError.
-4. The plan: planner.export.plan_dict with the per-pass speeds as per-section constant speed factors (the
-   trajectory's speed is the fastest pass's, each section's knots (k, k) with k = its speed over it), the pump
+4. The plan: planner.export.plan_dict with each pass's speeds (planner.touchup.Pass.knots_mps, the speed that
+   follows its deficit along it) as its section's speed knots (the trajectory's speed is the fastest pass's
+   top speed, each section's knots its speeds over it), the pump
    continuous while spraying (duty 1) and the flow following the TCP speed (RAPID TriggSpeed), so that
    plan.json, the RAPID module and `shotsim send` carry it as any plan.
 """
@@ -48,7 +49,7 @@ class TransitError(NoSolution):
 
 class TouchupPlan(NamedTuple):
     """sections: [planner.plan.SectionPlan], one per pass in plan order; passes: the planner.touchup.Pass of
-    each; speeds (n,) m/s; leave: {section position: [(6,) rad via joints after its last target]}; transits:
+    each; speeds (n,) m/s each pass's top speed; leave: {section position: [(6,) rad via joints after its last target]}; transits:
     [{from, to, car_move_m, checked (configurations), vias}]; traj: the shotsim Trajectory the plan records
     (the fastest pass's speed, the pump's flow); cell, robot; lookahead_m (m or None) as plan_touchup's."""
     sections: list
@@ -72,11 +73,9 @@ def pass_mesh_path(scene, p, index: int):
     """planner.mesh_path.MeshPath of a pass: its raster run p.repeats times back and forth (the turning point
     not repeated), the frames of planner.touchup.frames, sigma the fraction of its length."""
     from planner.mesh_path import MeshPath
-    from planner.touchup import frames
+    from planner.touchup import frames, traversal
 
-    n = len(p.tcp)
-    idx = np.concatenate([np.arange(n)] + [(np.arange(n)[::-1] if r % 2 else np.arange(n))[1:]
-                                           for r in range(1, p.repeats)])
+    idx = traversal(len(p.tcp), p.repeats)
     tcp, axis = p.tcp[idx], p.axis[idx]
     seg = np.linalg.norm(np.diff(tcp, axis=0), axis=1)
     s = np.r_[0.0, np.cumsum(seg)]
@@ -240,14 +239,14 @@ def plan_touchup(scene, passes, *, robot: str = "irb6700", flow_lps: float = 4.0
 
 
 def touchup_plan_dict(tp: TouchupPlan, *, mesh_info=None, timings=None) -> dict:
-    """plan.json of a TouchupPlan (module doc, step 4): planner.export.plan_dict with each section's constant
-    speed factor and the transit vias, plus `touchup`: {passes: [{section, patch, speed_mps, repeats,
+    """plan.json of a TouchupPlan (module doc, step 4): planner.export.plan_dict with each section's speed knots
+    (its pass's knots_mps over the plan's speed) and the transit vias, plus `touchup`: {passes: [{section, patch, speed_mps, repeats,
     car_y}], transits}."""
     from planner.export import plan_dict
 
-    k = tp.speeds / tp.traj.speed
+    knots = [np.asarray(p.knots_mps, np.float64) / tp.traj.speed for p in tp.passes]
     plan = plan_dict(tp.robot, tp.cell, tp.sections, tp.traj, mesh_info=mesh_info, timings=timings,
-                     lookahead_m=tp.lookahead_m, section_knots=[(float(v), float(v)) for v in k], leave=tp.leave)
+                     lookahead_m=tp.lookahead_m, section_knots=knots, leave=tp.leave)
     plan["touchup"] = {"passes": [{"section": i, "patch": int(p.patch), "speed_mps": float(p.speed_mps),
                                    "repeats": int(p.repeats), "car_y": float(sp.car_y),
                                    "targets": int(len(sp.q)), "unreachable": int(len(sp.unreachable))}

@@ -134,6 +134,45 @@ def predict_layer(sim, steps, params: SprayParams, layer0_m=None) -> np.ndarray:
     return np.asarray(sim.to_mesh_order(h), np.float64)
 
 
+@functools.partial(jax.jit, static_argnames=("lay", "n_sets"))
+def _deposit_sets(dev, tcp, axis, volumes, owner, layer0, *, lay, n_sets: int):
+    return deposit_steps(dev, lay, tcp, axis, volumes, owner, n_sets, layer0=layer0)
+
+
+def deposit_sets(sim, tcp, axis, volumes, owner, n_sets: int, params: SprayParams, layer0_m=None, *,
+                 group: int = 32) -> list:
+    """The layers of sets of steps, each deposited alone over layer0_m (nf,) m mesh order (bare rock: None;
+    its rebound on concrete, one block: the steps do not see each other's deposit) with params: the basis of a
+    layer linear in each set's volume. tcp, axis: (N, 3) m / unit; volumes: (N, P) m^3, P volume columns per
+    step (each its own layer); owner: (N,) int in [0, n_sets), nondecreasing is cheapest. Deposited `group`
+    sets per call (one compiled program per padded step count). Returns [(faces (q,) int mesh order, values
+    (q, n, P) float32 m)] per group of n <= group consecutive sets, the faces any of them reaches."""
+    from shotsim.device import device_params, to_sorted_order
+
+    volumes = np.asarray(volumes, np.float64).reshape(len(owner), -1)
+    owner = np.asarray(owner, np.int64)
+    l0 = np.zeros(sim.scene.n_faces) if layer0_m is None else np.asarray(layer0_m, np.float64)
+    dev = sim.dev.with_params(device_params(params))
+    layer0 = jnp.asarray(to_sorted_order(sim.dev, l0), jnp.float32)
+    out = []
+    for g0 in range(0, int(n_sets), group):
+        sel = np.flatnonzero((owner >= g0) & (owner < g0 + group))
+        n = min(group, int(n_sets) - g0)
+        if sel.size == 0:
+            out.append((np.zeros(0, np.int64), np.zeros((0, n, volumes.shape[1]), np.float32)))
+            continue
+        size = sim.padded(sel.size)
+        take = np.concatenate([sel, np.repeat(sel[-1:], size - sel.size)])
+        vol = np.where((np.arange(size) < sel.size)[:, None], volumes[take], 0.0)
+        h = _deposit_sets(dev, jnp.asarray(tcp[take], jnp.float32), jnp.asarray(axis[take], jnp.float32),
+                          jnp.asarray(vol, jnp.float32), jnp.asarray(owner[take] - g0, jnp.int32), layer0,
+                          lay=sim.layout, n_sets=group)
+        h = np.moveaxis(sim.to_mesh_order(h), -1, 0)[:, :n]                 # (nf, n, P)
+        faces = np.flatnonzero(np.any(h != 0, axis=(1, 2)))
+        out.append((faces, h[faces]))
+    return out
+
+
 def covariance(J, r, n_data: int, fitted) -> tuple:
     """(se (k,) in the parameters' units, corr (k, k), chi2_reduced) from the Jacobian J (nf, k) in z and the
     residuals r (nf,) at the optimum; n_data: the measured faces. float64 numpy; a singular F gives inf se."""

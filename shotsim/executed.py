@@ -104,12 +104,15 @@ def executed_steps(t, tcp, axis, spray, *, dt: float, period: float, duty: float
     return ExecutedSteps(p, ax, volume, t_end, speed, float(t_on))
 
 
-def planned_log(tcp, axis, *, speed: float, dt: float = 0.01):
-    """The same polyline at constant TCP speed (a planned, ideal execution) as a log: t (m,), tcp, axis,
-    spray (all on). tcp: (n, 3) m; speed: m/s."""
+def planned_log(tcp, axis, *, speed, dt: float = 0.01):
+    """The same polyline at its programmed TCP speed (a planned, ideal execution) as a log: t (m,), tcp, axis,
+    spray (all on). tcp: (n, 3) m; speed: m/s, one for every segment or (n - 1,) one per segment (> 0)."""
     tcp, axis = np.asarray(tcp, np.float64), np.asarray(axis, np.float64)
-    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(tcp, axis=0), axis=1))]
-    t_nodes = s / speed
+    seg = np.linalg.norm(np.diff(tcp, axis=0), axis=1)
+    if np.ndim(speed) == 0:
+        t_nodes = np.r_[0.0, np.cumsum(seg)] / float(speed)
+    else:
+        t_nodes = np.r_[0.0, np.cumsum(seg / np.asarray(speed, np.float64).reshape(seg.shape))]
     t = np.union1d(np.arange(0.0, t_nodes[-1], dt), t_nodes)
     return t, _interp(t_nodes, tcp, t), _interp(t_nodes, axis, t), np.ones(t.shape[0], bool)
 

@@ -11,7 +11,8 @@ emulator's motion model leaves the layer short of the requirement, the shortfall
 into the plan, for at most results.touchup_rounds.ROUNDS rounds.
 
 Outputs in DIR: passes.csv (pass, tcp_x, tcp_y, tcp_z, axis_x, axis_y, axis_z, speed_mps, repeats: the TCP
-path of every pass, all rounds), predicted.npy ((nf,) float32 m, the layer after the touch-up, mesh face order),
+path of every pass, all rounds, with the programmed speed of the move ending at each point on its first
+traversal), predicted.npy ((nf,) float32 m, the layer after the touch-up, mesh face order),
 the plan for the robot (planner.touchup_plan: the passes joined into one plan through the planner's checks;
 the files of `shotsim plan`: plan.json, joints.csv, Shotcrete.mod, report.txt; `shotsim send DIR` sends it),
 executed.npy (the layer after the plan executed by the emulator's motion model, robot_link.offline) and
@@ -47,14 +48,19 @@ def add_arguments(p) -> None:
 def _write_passes(path: str, passes) -> None:
     import csv
 
+    import numpy as np
+
+    from planner.touchup import pass_polyline
     from shotsim.atomic import atomic_path
 
     with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="ascii") as fh:
         w = csv.writer(fh)
         w.writerow(("pass", "tcp_x", "tcp_y", "tcp_z", "axis_x", "axis_y", "axis_z", "speed_mps", "repeats"))
         for k, p in enumerate(passes):
-            for q, a in zip(p.tcp, p.axis):
-                w.writerow([k] + [f"{v:.6f}" for v in (*q, *a)] + [f"{p.speed_mps:.4f}", p.repeats])
+            speed = pass_polyline(p)[2]
+            speed = np.r_[speed[:1], speed[:len(p.tcp) - 1]]          # the move ending at each point, 1st traversal
+            for q, a, v in zip(p.tcp, p.axis, speed):
+                w.writerow([k] + [f"{x:.6f}" for x in (*q, *a)] + [f"{v:.4f}", p.repeats])
 
 
 def _plan_and_execute(out_dir, measured_dir, scene, sim, mesh_info, th, goal, params, mask, *, flow_lps,

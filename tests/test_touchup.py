@@ -78,7 +78,8 @@ def test_touchup_concrete_within_its_bound(planned):
     assert r["added_m3"] <= 1.2 * r["missing_over_rebound_m3"], r
     assert r["added_m3"] >= 0.99 * r["missing_with_rebound_m3"]     # no better than the efficiency allows
     assert r["added_m3"] >= r["in_place_m3"]                        # pumped = in place + rebound
-    # the overspray: what the passes deposit off the patch faces is at most OVERSPRAY_MAX of it
+    # the overspray: what the passes deposit off the patch faces is at most OVERSPRAY_MAX of it (the programme's
+    # spill row, in its linear model; here as run at the programmed speeds)
     from planner.touchup import OVERSPRAY_MAX
 
     added = (r["predicted_m"] - np.nan_to_num(h)) * a
@@ -91,9 +92,9 @@ def test_touchup_concrete_within_its_bound(planned):
 def test_shallow_deficit_turns_the_pump_down(planned):
     """A shallow patch: 5.8 cm in a 6.5 cm layer against min >= 6.1 cm per m² (a 6 mm deficit with the margin):
     at 4 L/s a pass at the top speed lays about twice that. The touch-up turns the one pump set-point down
-    (FLOW_MIN_SHARE at most) until the fastest pass runs at the top speed; the concrete then keeps the strict
-    bound, where the pump held at 4 L/s (flow_min_lps = flow_lps) pumps more than twice it. A deep patch (the
-    module's) keeps the flow asked for."""
+    (FLOW_SHARES, FLOW_MIN_SHARE at most); the concrete then keeps the strict bound, where the pump held at
+    4 L/s (flow_min_lps = flow_lps) runs its pass at the top speed on rows further apart and still pumps more.
+    A deep patch (the module's) keeps the flow asked for."""
     from planner import touchup as tu
     from shotsim import SprayParams
     from shotsim.goal import Goal
@@ -105,17 +106,19 @@ def test_shallow_deficit_turns_the_pump_down(planned):
     r = tu.touchup(sim, shallow, goal, params, mask=wall)
     held = tu.touchup(sim, shallow, goal, params, mask=wall, flow_min_lps=4.0)
     assert tu.FLOW_MIN_SHARE * 4.0 <= r["flow_lps"] < 4.0 and held["flow_lps"] == 4.0
-    top = tu.SPEED_RANGE_MPS[1]
-    assert max(p.speed_mps for p in r["passes"]) == pytest.approx(top, rel=1e-6)
-    assert max(p.speed_mps for p in held["passes"]) == top
+    lo, top = tu.SPEED_RANGE_MPS
+    assert all(np.all(p.knots_mps == top) for p in held["passes"])          # the least it can lay, everywhere
     for x in (r, held):
         assert x["after"]["passes"], x["after"]
+        assert all(lo <= p.knots_mps.min() and p.knots_mps.max() == p.speed_mps <= top for p in x["passes"])
     assert r["added_m3"] <= 1.2 * r["missing_over_rebound_m3"], r
-    assert held["added_m3"] > 2.0 * held["missing_over_rebound_m3"]
-    # each pass pumps its flow for its time: volume = flow x repeats x length / speed
+    assert held["added_m3"] > 1.2 * r["added_m3"]
+    # each pass pumps its flow for its time: volume = flow x the sum of segment length / programmed speed
     for p in r["passes"]:
-        length = float(np.sum(np.linalg.norm(np.diff(p.tcp, axis=0), axis=1)))
-        assert p.volume_m3 == pytest.approx(r["flow_lps"] * 1e-3 * p.repeats * length / p.speed_mps, rel=1e-12)
+        tcp, _, v = tu.pass_polyline(p)
+        t = np.sum(np.linalg.norm(np.diff(tcp, axis=0), axis=1) / v)
+        assert len(tcp) == p.repeats * (len(p.tcp) - 1) + 1 and v.shape == (len(tcp) - 1,)
+        assert p.volume_m3 == pytest.approx(r["flow_lps"] * 1e-3 * t, rel=1e-12)
 
 
 def test_touchup_passes_are_reachable_and_collision_free(planned, coarse_scene):
@@ -194,9 +197,11 @@ def test_joined_plan_round_trips(joined):
     assert np.array_equal(p.spray, p.linear) and p.flow is not None          # the flow follows the TCP speed
     speeds = {x["section"]: x["speed_mps"] for x in plan["touchup"]["passes"]}
     assert sorted(speeds.values()) == pytest.approx(sorted(x["speed_mps"] for x in doc["passes"]))
-    for s, v in speeds.items():
+    knots = plan["speed_schedule"]["section_knots"]
+    for s, v in speeds.items():                  # each pass's speeds: its knots, topping at its speed_mps
         sel = p.linear & (p.section == s)
-        assert sel.sum() > 10 and np.allclose(p.speed[sel], v, rtol=1e-12)
+        assert sel.sum() > 10 and p.speed[sel].max() == pytest.approx(v, rel=1e-9)
+        assert 0.05 - 1e-9 <= p.speed[sel].min() and max(knots[s]) * plan["params"]["speed"] == pytest.approx(v)
     j = read_joints_csv(str(out / "joints.csv"))
     assert np.allclose(j["joints"], p.joints, atol=1e-8) and np.array_equal(j["spray"], p.spray)
     assert plan["unreachable"] == [] and doc["plan"]["unreachable"] == 0
@@ -444,3 +449,114 @@ def test_touchup_as_executed_meets_the_requirement(long_crown):
     t = cut.touchup
     assert 0.8 * t["added_m3"] <= cut.pumped_m3 <= 1.001 * t["added_m3"]
     assert t["added_m3"] <= 1.2 * t["missing_over_rebound_m3"], t
+
+
+# ------------------------------------------------------------------------------------------ the dwell programme
+def test_dwell_basis_is_the_raster_and_linear_in_dwell(planned):
+    """planner.touchup.dwell_basis: the hats sum to the raster run at UNIT_SPEED_MPS (the layered model of
+    shotsim.calibrate, here without rebound on concrete so that it is linear: equal up to float32 summation), each
+    hat pumps its share of the raster's volume, and a raster run at the speeds of a smooth dwell profile x
+    (planner.touchup.pass_steps, as the plan programs them) lays hats @ x within 0.5 % in sum and 8 % at p95 of
+    the faces it reaches (face by face the steps, DT_S apart in time, fall elsewhere at another speed)."""
+    from planner import touchup as tu
+    from shotsim import SprayParams
+    from shotsim.calibrate import predict_layer
+
+    sim, h, wall, r = planned
+    p = r["passes"][0]
+    params = SprayParams.of(efficiency=0.85)
+    layer0 = np.nan_to_num(h)
+    hats, hat_m3 = tu.dwell_basis(sim, p.tcp, p.axis, params, layer0, 4.0)
+    steps = tu._steps(p.tcp, p.axis, tu.UNIT_SPEED_MPS, 4.0)
+    unit = predict_layer(sim, steps, params, layer0)
+    K = hats.shape[1]
+    length = float(np.sum(np.linalg.norm(np.diff(p.tcp, axis=0), axis=1)))
+    assert K == int(np.ceil(length / tu.HAT_M - 1e-9)) + 1
+    total = np.asarray(hats.sum(axis=1)).reshape(-1)
+    assert np.allclose(total, unit, rtol=1e-4, atol=1e-4 * unit.max())
+    assert hat_m3.sum() == pytest.approx(steps.volume.sum(), rel=1e-12) and np.all(hat_m3 > 0)
+    x = 0.6 + 1.4 * np.sin(np.linspace(0.0, np.pi, K)) ** 2                  # dwell 0.6 .. 2.0, smooth
+    raster = tu.Raster(p.patch, p.faces, p.tcp, p.axis, p.y_m, p.s_m, hats, hat_m3)
+    q = tu._pass_of(raster, x, 1, 1.0, 4.0, np.zeros(len(h)), sim.scene.face_areas)
+    lin = hats @ x
+    ex = predict_layer(sim, tu.pass_steps([q], 4.0), params, layer0)
+    a = sim.scene.face_areas
+    assert np.sum(ex * a) == pytest.approx(np.sum(lin * a), rel=5e-3)
+    assert q.volume_m3 == pytest.approx(float(hat_m3 @ x), rel=5e-3)
+    reach = lin > 0.05 * lin.max()
+    assert np.percentile(np.abs(ex - lin)[reach] / lin[reach], 95) < 0.08
+    assert q.knots_mps.min() == pytest.approx(tu.UNIT_SPEED_MPS / 2.0, rel=1e-3) and \
+        q.knots_mps.max() == pytest.approx(tu.UNIT_SPEED_MPS / 0.6, rel=1e-2)
+
+
+def test_speed_follows_the_deficit(planned):
+    """A patch whose layer grows from 0.5 cm at one end to 3.5 cm at the other: the pass runs slower where the
+    deficit is deeper, and its layer follows it. Against the same raster at one speed that lays the same volume
+    (the touch-up before the programme), the patch after it is more even (the spread of the layer over the
+    patch's thin faces at most 0.95 x: 1.33 against 1.48 cm; most of it is the patch's edge, which the
+    footprint does not reach from inside the inset) for at most 1 % more concrete."""
+    from planner import touchup as tu
+    from shotsim import SprayParams
+    from shotsim.calibrate import predict_layer
+    from shotsim.goal import Goal
+
+    sim, h, wall, _ = planned
+    scene = sim.scene
+    c, a = scene.face_centroids, scene.face_areas
+    th = np.arctan2(c[:, 2] - 2.55, c[:, 0])
+    sel = (np.abs(th - 0.6) < 0.35) & (c[:, 1] > -0.6) & (c[:, 1] < 0.5)
+    g = np.where(wall, 0.065, np.nan)
+    g[sel] = 0.005 + 0.03 * (c[sel, 1] + 0.6) / 1.1
+    params = SprayParams.of(**PARAMS)
+    r = tu.touchup(sim, g, Goal.preset("bane-nor"), params, mask=wall)
+    assert r["after"]["passes"] and len(r["passes"]) == 1
+    p = r["passes"][0]
+    tcp, _, v = tu.pass_polyline(p)
+    y = tcp[1:, 1]
+    assert np.corrcoef(y, v)[0, 1] > 0.5                      # faster where the layer is thicker (+y)
+    assert v[y < -0.3].mean() < 0.8 * v[y > 0.2].mean()       # 0.34 against 0.48 m/s
+    # the same raster at one speed laying the volume the programme put on the patch
+    layer0 = np.nan_to_num(g)
+    added = r["predicted_m"] - layer0
+    patch = np.zeros(len(a), bool)
+    patch[p.faces] = True
+    one = tu._steps(p.tcp, p.axis, tu.UNIT_SPEED_MPS, r["flow_lps"])
+    unit = predict_layer(sim, one, params, layer0)
+    k = np.sum(added[patch] * a[patch]) / np.sum(unit[patch] * a[patch])
+    flat = layer0 + k * unit
+    after = layer0 + added
+    d = np.maximum(r["target_m"] - layer0, 0.0)
+    spread = lambda t: np.sqrt(np.average((t[patch & (d > 0)] - np.average(t[patch & (d > 0)],
+                                                                          weights=a[patch & (d > 0)])) ** 2,
+                                          weights=a[patch & (d > 0)]))
+    assert spread(after) <= 0.95 * spread(flat), (spread(after), spread(flat))    # 1.33 against 1.48 cm
+    assert r["added_m3"] <= 1.01 * k * one.volume.sum()
+
+
+def test_programme_solves_an_analytic_case():
+    """planner.touchup_lp.solve on three faces and two hats (hat 0 lays 1 m on face 0 and 0.5 m on face 1 per
+    unit dwell, hat 1 lays 1 m on face 2): rows face 0 >= 2 m, face 2 >= 0.5 m, face 1 <= 1.2 m (an upper
+    bound), areas 1 m²: x = (2, 0.5) pumps 2 x 1 + 0.5 x 3 litres; with face 1 <= 0.5 m the rows conflict and the cheaper
+    violation is taken (half a cubic metre over on the max row, not one short on the min row); bounds hold; a
+    smoothness pair costs its difference."""
+    from scipy import sparse
+
+    from planner import touchup_lp as lp
+
+    G = sparse.csc_matrix(np.array([[1.0, 0.0], [0.5, 0.0], [0.0, 1.0]]))
+    W = sparse.csr_matrix(np.eye(3)[[0, 2, 1]])
+    cost = np.array([1.0, 3.0]) * 1e-3
+    rows = lp.Rows(W, np.array([2.0, 0.5, 1.2]), np.array([1, 1, -1]),
+                   np.array(["min", "min", "max"], dtype=object))
+    sol = lp.solve(rows, G, cost, np.zeros(2), np.full(2, 10.0))
+    assert np.allclose(sol.x, [2.0, 0.5], atol=1e-9) and np.allclose(sol.slack, 0.0, atol=1e-12)
+    assert sol.pumped_m3 == pytest.approx(3.5e-3) and sol.objective_m3 == pytest.approx(3.5e-3)
+    tight = rows._replace(rhs=np.array([2.0, 0.5, 0.5]))
+    sol = lp.solve(tight, G, cost, np.zeros(2), np.full(2, 10.0))
+    # face 1 <= 0.5 allows x0 <= 1: either face 0 short by 1 (min row, PENALTY) or face 1 over by 0.5
+    # (max row, PENALTY): the max row's half litre is cheaper
+    assert np.allclose(sol.x, [2.0, 0.5], atol=1e-9) and sol.slack[2] == pytest.approx(0.5, rel=1e-9)
+    bounded = lp.solve(rows, G, cost, np.array([0.0, 1.0]), np.array([1.5, 10.0]))
+    assert np.allclose(bounded.x, [1.5, 1.0]) and bounded.slack[0] == pytest.approx(0.5, rel=1e-9)
+    smooth = lp.solve(rows, G, cost, np.zeros(2), np.full(2, 10.0), pairs=[(0, 1)])
+    assert smooth.objective_m3 == pytest.approx(3.5e-3 + lp.SMOOTH_COST * 2e-3 * 1.5 + 0.0, rel=1e-6)
