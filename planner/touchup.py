@@ -366,33 +366,36 @@ def _rasters(sim, measured_m, params, deficit, flow_lps: float, floor_share: flo
     return out
 
 
-def _solve_at(rasters, rows, G, cost, share: float):
+def _coupling(rasters) -> tuple:
+    """The programme's rows in the dwell coefficients (all rasters' knots in order): (pairs (p, 2) int, the
+    neighbouring knots of each raster, for the smoothness cost; spill scipy.sparse csr (m, k) m^3, the overspray
+    row of each raster whose inset met OVERSPRAY_MAX, Raster.spill in its own columns)."""
+    from scipy import sparse
+
+    starts = np.r_[0, np.cumsum([r.hats.shape[1] for r in rasters])]
+    pairs = np.concatenate([np.c_[np.arange(a, b - 1), np.arange(a + 1, b)] for a, b in zip(starts[:-1], starts[1:])])
+    tight = [i for i, r in enumerate(rasters) if r.spill is not None]
+    cols = [np.arange(starts[i], starts[i + 1]) for i in tight]
+    spill = sparse.csr_matrix((np.concatenate([rasters[i].spill for i in tight] or [np.zeros(0)]),
+                               (np.repeat(np.arange(len(tight)), [len(c) for c in cols]).astype(np.int64),
+                                np.concatenate(cols or [np.zeros(0, np.int64)]))), shape=(len(tight), int(starts[-1])))
+    return pairs, spill
+
+
+def _solve_at(rasters, rows, G, cost, coupling, share: float):
     """The programme at a flow share (step 5): planner.touchup_lp.solve with each raster's dwell within the
-    speed range at that flow, then again with the repeats the first solution needs. (Solution, repeats (n,))."""
+    speed range at that flow (up to REPEATS_MAX traversals), then again with the repeats that solution needs
+    (each traversal within the range). coupling: _coupling's. (Solution, repeats (n,) int)."""
     from planner.touchup_lp import solve
 
     c_lo, c_hi = share * UNIT_SPEED_MPS / SPEED_RANGE_MPS[1], share * UNIT_SPEED_MPS / SPEED_RANGE_MPS[0]
-    from scipy import sparse
-
     sizes = [r.hats.shape[1] for r in rasters]
-    reps = np.ones(len(rasters), np.int64)
-    starts = np.r_[0, np.cumsum(sizes)]
-    pairs = np.concatenate([np.c_[np.arange(a, b - 1), np.arange(a + 1, b)] for a, b in zip(starts[:-1], starts[1:])])
-    tight = [i for i, r in enumerate(rasters) if r.spill is not None]
-    spill = sparse.csr_matrix((np.concatenate([rasters[i].spill for i in tight] or [np.zeros(0)]),
-                               (np.repeat(np.arange(len(tight)), [sizes[i] for i in tight]).astype(np.int64),
-                                np.concatenate([np.arange(starts[i], starts[i + 1]) for i in tight] or [np.zeros(0, int)]))),
-                              shape=(len(tight), int(starts[-1])))
-    for attempt in range(2):
-        lo = np.repeat(c_lo * reps, sizes)
-        hi = np.repeat(c_hi * (reps if attempt else np.full(len(rasters), REPEATS_MAX)), sizes)
-        sol = solve(rows, G, cost, lo, hi, spill, pairs)
-        if attempt:
-            break
-        top = np.array([x.max() for x in np.split(sol.x, np.cumsum(sizes)[:-1])])
-        reps = np.maximum(np.ceil(top / c_hi - 1e-9).astype(np.int64), 1)
-        if np.all(reps == 1):
-            break
+    pairs, spill = coupling
+    sol = solve(rows, G, cost, np.full(sum(sizes), c_lo), np.full(sum(sizes), c_hi * REPEATS_MAX), spill, pairs)
+    top = np.array([x.max() for x in np.split(sol.x, np.cumsum(sizes)[:-1])])
+    reps = np.maximum(np.ceil(top / c_hi - 1e-9).astype(np.int64), 1)
+    if np.any(reps > 1):
+        sol = solve(rows, G, cost, np.repeat(c_lo * reps, sizes), np.repeat(c_hi * reps, sizes), spill, pairs)
     return sol, reps
 
 
@@ -408,7 +411,8 @@ def _sized(rasters, rows, deficit, areas, flow_lps: float, flow_min_lps: float |
     shares = [q for q in FLOW_SHARES if q * flow_lps >= floor * (1 - 1e-9)] or [1.0]
     if floor < flow_lps and not any(abs(q * flow_lps - floor) < 1e-9 for q in shares):
         shares.append(floor / flow_lps)
-    tried = [(q, *_solve_at(rasters, rows, G, cost, q)) for q in shares]
+    coupling = _coupling(rasters)
+    tried = [(q, *_solve_at(rasters, rows, G, cost, coupling, q)) for q in shares]
     best = min(sol.objective_m3 for _, sol, _ in tried)
     share, sol, reps = next(t for t in tried if t[1].objective_m3 <= (1 + FLOW_TOL) * best)
     flow = share * flow_lps

@@ -240,14 +240,15 @@ def plan_touchup(scene, passes, *, robot: str = "irb6700", flow_lps: float = 4.0
 
 def touchup_plan_dict(tp: TouchupPlan, *, mesh_info=None, timings=None) -> dict:
     """plan.json of a TouchupPlan (module doc, step 4): planner.export.plan_dict with each section's speed knots
-    (its pass's knots_mps over the plan's speed) and the transit vias, plus `touchup`: {passes: [{section, patch, speed_mps, repeats,
-    car_y}], transits}."""
+    (its pass's knots_mps over the plan's speed) and the transit vias, plus `touchup`: {passes: [{section, patch,
+    speed_mps (its top speed), speed_min_mps, repeats, car_y}], transits}."""
     from planner.export import plan_dict
 
     knots = [np.asarray(p.knots_mps, np.float64) / tp.traj.speed for p in tp.passes]
     plan = plan_dict(tp.robot, tp.cell, tp.sections, tp.traj, mesh_info=mesh_info, timings=timings,
                      lookahead_m=tp.lookahead_m, section_knots=knots, leave=tp.leave)
     plan["touchup"] = {"passes": [{"section": i, "patch": int(p.patch), "speed_mps": float(p.speed_mps),
+                                   "speed_min_mps": float(np.min(p.knots_mps)),
                                    "repeats": int(p.repeats), "car_y": float(sp.car_y),
                                    "targets": int(len(sp.q)), "unreachable": int(len(sp.unreachable))}
                                   for i, (p, sp) in enumerate(zip(tp.passes, tp.sections))],

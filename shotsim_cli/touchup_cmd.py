@@ -165,7 +165,8 @@ def touchup_dir(measured_dir: str, out_dir: str, goal, model, params, *, flow_lp
            "concrete": {k: r[k] for k in ("added_m3", "missing_m3", "missing_with_rebound_m3", "in_place_m3",
                                           "missing_over_rebound_m3", "flow_lps")},
            "passes": [{"patch": p.patch, "faces": int(len(p.faces)), "targets": int(len(p.tcp)),
-                       "speed_mps": p.speed_mps, "repeats": p.repeats, "volume_m3": p.volume_m3,
+                       "speed_mps": p.speed_mps, "speed_min_mps": float(p.knots_mps.min()), "repeats": p.repeats,
+                       "volume_m3": p.volume_m3,
                        "missing_m3": p.missing_m3, "y_m": list(p.y_m), "s_m": list(p.s_m)} for p in r["passes"]],
            "robot": ran["robot"], "plan": ran["plan"], "rounds": ran["rounds"],
            "files": list(OUTPUT_FILES) + (list(PLAN_OUTPUT_FILES) if r["passes"] else [])}
