@@ -36,12 +36,18 @@ from typing import NamedTuple
 
 import numpy as np
 
+from shotsim.errors import InputError
+
 PENALTY = 1.0e3          # cost of a litre short on a rule's row, against a litre pumped
 DEFICIT_PENALTY = 1.2    # cost of a litre short on a deficit row: delivered while at least 2/3 of what it
                          # pumps more fills cells that are short
 LITRE = 1.0e3            # rows and costs in litres (m^3 x LITRE)
 SMOOTH_COST = 0.1        # cost of a unit of dwell difference between neighbouring knots, a share of their cost
 MEAN_MARGIN_SHARE = 0.1  # the mean rule's margin, a share of the others' (a mean over the wall is robust)
+
+
+class ProgrammeError(InputError):
+    """The programme could not be solved (HiGHS's status; one line)."""
 
 
 class Rows(NamedTuple):
@@ -141,7 +147,7 @@ def solve(rows: Rows, G, cost_m3, lo, hi, spill=None, pairs=None) -> Solution:
     off its patch at most a share of all it deposits); pairs: None or (p, 2) int, neighbouring coefficients
     whose difference costs SMOOTH_COST times their mean cost per unit of it (a smooth dwell among the nearly
     equal solutions: the programme's vertices jump between the bounds). Rows no coefficient reaches are left
-    out (their slack is their rhs for a lower bound, 0 for an upper one). RuntimeError if HiGHS fails."""
+    out (their slack is their rhs for a lower bound, 0 for an upper one). ProgrammeError if HiGHS fails."""
     from scipy import sparse
     from scipy.optimize import linprog
 
@@ -172,7 +178,7 @@ def solve(rows: Rows, G, cost_m3, lo, hi, spill=None, pairs=None) -> Solution:
     bounds = np.c_[np.r_[lo, np.zeros(n + m)], np.r_[hi, np.full(n + m, np.inf)]]
     res = linprog(c, A_ub=A_ub, b_ub=np.r_[-sign * rhs, np.zeros(2 * m)], bounds=bounds, method="highs")
     if res.status != 0:
-        raise RuntimeError(f"the touch-up's linear programme failed: {res.message}")
+        raise ProgrammeError(f"the touch-up's linear programme failed: {res.message}")
     slack[np.flatnonzero(live)] = res.x[k:k + n] / LITRE
     x = np.clip(res.x[:k], lo, hi)
     return Solution(x, slack, float(np.dot(cost_m3, x)), float(res.fun) / LITRE)
