@@ -21,9 +21,9 @@ The rows (`rule_rows`), a measured layer m (nf,) m over the judged faces (mask, 
    cell of planner.touchup.patch_cells (kind "deficit", DEFICIT_PENALTY: the deficit delivered where it is at
    the resolution of those cells, PATCH_CELL_M, while that wastes less than it fills, not only on average
    over the patch).
-2. The minimum rule `min_cm >= lo`: judged per m², each 1 m² cell of planner.layer_cells.cell_layer (the
-   cells the requirement judges) reaches lo + margin on its area-weighted mean; judged per face or over the
-   part, each face below lo + margin reaches it.
+2. The minimum rule `min_cm >= lo`: judged per m², each 1 m² cell of planner.layer_cells.cell_layer that the
+   requirement judges (enough of its area measured) reaches lo + margin on its area-weighted mean; judged per
+   face or over the part, each face below lo + margin reaches it.
 3. The mean rule (`mean_cm >=`, or the lower edge of `mean_cm within`): the area-weighted mean of the judged
    faces reaches it plus MEAN_MARGIN_SHARE of the margin; the upper edge of `within` bounds it (sign -1).
 4. The max rule `max_cm <= hi` (no lumps): per m² cell or per face as it is judged, hi - margin, on the cells
@@ -107,8 +107,9 @@ def rule_rows(scene, measured_m, mask, goal, deficit_m, patch_cells, patches, *,
             continue
         bound = r.value / 100 + (margin_m if op == ">=" else -margin_m)
         sign = +1 if op == ">=" else -1
-        if r.judged == "m2":
-            W, rhs = _cell_rows(np.where(ok, cells.cell, -1), a, ok, m0, lambda area, vol: area * bound - vol)
+        if r.judged == "m2":                 # the cells the requirement judges (enough of them measured)
+            judged = np.isfinite(np.r_[cells.mean_m, np.nan][cells.cell])
+            W, rhs = _cell_rows(np.where(ok & judged, cells.cell, -1), a, ok, m0, lambda area, vol: area * bound - vol)
         else:
             idx = np.flatnonzero(ok)
             W = sparse.csr_matrix((a[idx], (np.arange(idx.size), idx)), shape=(idx.size, len(a)))

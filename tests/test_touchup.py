@@ -533,6 +533,40 @@ def test_speed_follows_the_deficit(planned):
     assert r["added_m3"] <= 1.01 * k * one.volume.sum()
 
 
+def test_programme_rows_are_the_requirements_cells(planned):
+    """planner.touchup_lp.rule_rows on the module's layer against bane-nor: one minimum row per judged 1 m² cell
+    (planner.layer_cells.cell_layer, as planner.compliance judges) whose mean is below 4 cm + margin, with the
+    volume it lacks; no mean row (the layer's mean, 6.03 cm, holds 6 cm plus the mean's margin), one against
+    mean >= 6.1 cm with the volume the mean lacks; one patch row with the patch's whole deficit volume."""
+    from planner import touchup as tu
+    from planner import touchup_lp as lp
+    from planner.layer_cells import cell_layer, face_chart
+    from shotsim.goal import Goal
+
+    sim, h, wall, r = planned
+    scene = sim.scene
+    mask = wall & np.isfinite(h)
+    deficit = np.where(mask, np.maximum(0.043 - np.nan_to_num(h), 0.0), 0.0)
+    margin = 0.001
+    rows = lp.rule_rows(scene, h, mask, Goal.preset("bane-nor"), deficit, tu.patch_cells(scene, deficit),
+                        tu.patches(scene, deficit), margin_m=margin)
+    cells = cell_layer(h, scene.face_areas, face_chart(scene.face_centroids, scene.axis_xz), mask=mask)
+    short = np.isfinite(cells.mean_m) & (cells.mean_m < 0.04 + margin)
+    assert short.sum() >= 1 and (rows.kind == "min").sum() == short.sum()
+    want = np.sort(cells.valid_m2[short] * (0.04 + margin - cells.mean_m[short]))
+    assert np.allclose(np.sort(rows.rhs[rows.kind == "min"]), want, rtol=1e-9)
+    a = scene.face_areas
+    mean = np.sum(a[mask] * h[mask]) / a[mask].sum()                        # 6.03 cm: the mean rule holds
+    assert (rows.kind == "mean").sum() == 0
+    more = lp.rule_rows(scene, h, mask, Goal.parse("mean>=6.1cm,min>=4cm/m2"), deficit,
+                        tu.patch_cells(scene, deficit), tu.patches(scene, deficit), margin_m=margin)
+    assert (more.kind == "mean").sum() == 1 and more.rhs[more.kind == "mean"][0] == pytest.approx(
+        a[mask].sum() * (0.061 + lp.MEAN_MARGIN_SHARE * margin - mean), rel=1e-9)
+    assert (rows.kind == "patch").sum() == 1 and rows.rhs[rows.kind == "patch"][0] == pytest.approx(
+        float(np.sum(deficit * a)), rel=1e-9)
+    assert np.all(rows.sign == 1)
+
+
 def test_programme_solves_an_analytic_case():
     """planner.touchup_lp.solve on three faces and two hats (hat 0 lays 1 m on face 0 and 0.5 m on face 1 per
     unit dwell, hat 1 lays 1 m on face 2): rows face 0 >= 2 m, face 2 >= 0.5 m, face 1 <= 1.2 m (an upper
