@@ -76,22 +76,25 @@ class TouchupError(InputError):
 
 class Pass(NamedTuple):
     """One patch's pass: patch (index), faces (k,) int the piece's faces, tcp, axis (n, 3) m / unit the TCP
-    polyline and attack axis of one traversal, speed_mps (its top speed, m/s), repeats (traversals, back and
-    forth), volume_m3 pumped, y_m, s_m (lo, hi) of the piece, missing_m3 (its deficit volume), knots_mps (K,)
-    m/s the programmed TCP speed at K points equally spaced along the whole pass (every traversal: `traversal`),
-    the first at its start and the last at its end (planner.export.target_speeds' knots, times the plan's
-    speed)."""
+    polyline and attack axis of one traversal, repeats (traversals, back and forth), volume_m3 pumped, y_m, s_m
+    (lo, hi) of the piece, missing_m3 (its deficit volume), knots_mps (K,) m/s the programmed TCP speed at K
+    points equally spaced along the whole pass (every traversal: `traversal`), the first at its start and the
+    last at its end (planner.export.target_speeds' knots, times the plan's speed); speed_mps its top speed."""
     patch: int
     faces: np.ndarray
     tcp: np.ndarray
     axis: np.ndarray
-    speed_mps: float
     repeats: int
     volume_m3: float
     y_m: tuple
     s_m: tuple
     missing_m3: float
     knots_mps: np.ndarray
+
+    @property
+    def speed_mps(self) -> float:
+        """The pass's top programmed speed, m/s."""
+        return float(np.max(self.knots_mps))
 
 
 def min_rule_cm(goal) -> tuple:
@@ -200,14 +203,20 @@ def traversal(n: int, repeats: int) -> np.ndarray:
     return np.concatenate(idx)
 
 
-def pass_polyline(p) -> tuple:
-    """(tcp (m, 3), axis (m, 3), speed (m - 1,) m/s) of a whole pass (every traversal): the programmed speed of
-    the move ending at each point, p.knots_mps read at the point's share of the pass's length (as the plan's
-    targets get theirs: planner.export.target_speeds)."""
+def pass_track(p) -> tuple:
+    """(tcp (m, 3), axis (m, 3), sigma (m,)) of a whole pass (every traversal, `traversal`): its points and each
+    point's share of the pass's length."""
     idx = traversal(len(p.tcp), p.repeats)
     tcp, axis = p.tcp[idx], p.axis[idx]
     s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(tcp, axis=0), axis=1))]
-    sigma = s / max(s[-1], 1e-12)
+    return tcp, axis, s / max(s[-1], 1e-12)
+
+
+def pass_polyline(p) -> tuple:
+    """(tcp (m, 3), axis (m, 3), speed (m - 1,) m/s) of a whole pass (pass_track): the programmed speed of the
+    move ending at each point, p.knots_mps read at the point's share of the pass's length (as the plan's
+    targets get theirs: planner.export.target_speeds)."""
+    tcp, axis, sigma = pass_track(p)
     v = np.interp(sigma, np.linspace(0.0, 1.0, len(p.knots_mps)), p.knots_mps)
     return tcp, axis, v[1:]
 
@@ -227,8 +236,10 @@ def pass_steps(passes, flow_lps: float):
     from shotsim.executed import ExecutedSteps
 
     parts = [_steps(*pass_polyline(p), flow_lps) for p in passes]
+    start = np.r_[0.0, np.cumsum([x.t_s[-1] for x in parts])[:-1]]          # each pass after the one before
     cat = lambda k: np.concatenate([getattr(x, k) for x in parts])
-    return ExecutedSteps(cat("tcp"), cat("axis"), cat("volume"), cat("t_s"), cat("speed"), parts[0].t_on)
+    return ExecutedSteps(cat("tcp"), cat("axis"), cat("volume"), np.concatenate([x.t_s + t for x, t in zip(parts, start)]),
+                         cat("speed"), parts[0].t_on)
 
 
 def face_rebound(scene, params, layer_m) -> np.ndarray:
@@ -314,13 +325,13 @@ def plan_passes(sim, measured_m, target_m, mask, params, goal, *, flow_lps: floa
     scene, layer0 = sim.scene, np.nan_to_num(measured_m)
     deficit = _deficit(target_m, measured_m, mask)
     floor = flow_lps if flow_min_lps is None else min(float(flow_min_lps), flow_lps)
-    rasters = _rasters(sim, measured_m, params, deficit, flow_lps, floor / flow_lps)
+    cells, groups = patch_cells(scene, deficit), patches(scene, deficit)
+    rasters = _rasters(sim, measured_m, params, deficit, groups, flow_lps, floor / flow_lps)
     if not rasters:
         return [], np.zeros(scene.n_faces), float(flow_lps), judge(scene, measured_m, goal, mask)
-    cells, groups = patch_cells(scene, deficit), patches(scene, deficit)
     for margin in margins_m:
         rows = rule_rows(scene, measured_m, mask, goal, deficit, cells, groups, margin_m=margin)
-        passes, flow = _sized(rasters, rows, deficit, scene.face_areas, flow_lps, flow_min_lps)
+        passes, flow = _sized(rasters, rows, deficit, scene.face_areas, flow_lps, floor)
         added = predict_layer(sim, pass_steps(passes, flow), params, layer0)
         after = judge(scene, np.where(mask, layer0 + added, np.nan), goal, mask)
         if after["passes"]:
@@ -333,10 +344,11 @@ def _deficit(target_m, measured_m, mask):
     return np.where(mask & np.isfinite(measured_m), np.maximum(target_m - np.nan_to_num(measured_m), 0.0), 0.0)
 
 
-def _rasters(sim, measured_m, params, deficit, flow_lps: float, floor_share: float = 1.0) -> list:
-    """[Raster] per piece of each patch (steps 3-4), the inset chosen by overspray, the rows the densest of ROWS_M
-    whose layer at the top speed and the lowest flow (floor_share of flow_lps) is at most the piece's mean
-    deficit (the widest otherwise), the dwell basis at flow_lps over the measured layer."""
+def _rasters(sim, measured_m, params, deficit, groups, flow_lps: float, floor_share: float = 1.0) -> list:
+    """[Raster] per piece of each patch of groups (`patches` of the deficit; steps 3-4), the inset chosen by
+    overspray, the rows the densest of ROWS_M whose layer at the top speed and the lowest flow (floor_share of
+    flow_lps) is at most the piece's mean deficit (the widest otherwise), the dwell basis at flow_lps over the
+    measured layer."""
     from planner.layer_cells import face_chart
 
     scene = sim.scene
@@ -344,7 +356,7 @@ def _rasters(sim, measured_m, params, deficit, flow_lps: float, floor_share: flo
     y_all = face_chart(scene.face_centroids, scene.axis_xz).y
     thinnest = floor_share * UNIT_SPEED_MPS / SPEED_RANGE_MPS[1]          # the least dwell: top speed, lowest flow
     out = []
-    for k, patch in enumerate(patches(scene, deficit)):
+    for k, patch in enumerate(groups):
         inside = np.zeros(scene.n_faces, bool)
         inside[patch] = True
         for sel, cuts in pieces(y_all[patch], PASS_Y_MAX_M):
@@ -355,14 +367,14 @@ def _rasters(sim, measured_m, params, deficit, flow_lps: float, floor_share: flo
                     tcp, axis, s_rng, y_rng = pass_path(scene, faces, inset, cuts, row)
                     hats, hat_m3 = dwell_basis(sim, tcp, axis, params, layer0, flow_lps)
                     unit = np.asarray(hats.sum(axis=1)).reshape(-1)
-                    if np.sum(unit[~inside] * a[~inside]) <= OVERSPRAY_MAX * np.sum(unit * a):
+                    tight = np.sum(unit[~inside] * a[~inside]) <= OVERSPRAY_MAX * np.sum(unit * a)
+                    if tight:
                         break
                 if thinnest * np.sum(unit[faces] * a[faces]) / np.sum(a[faces]) <= need:
                     break
             if np.any(unit[faces] > 1e-5):
-                dep = hats.T @ (a * np.where(inside, -OVERSPRAY_MAX, 1.0 - OVERSPRAY_MAX))
-                tight = np.sum(unit[~inside] * a[~inside]) <= OVERSPRAY_MAX * np.sum(unit * a)
-                out.append(Raster(k, faces, tcp, axis, y_rng, s_rng, hats, hat_m3, dep if tight else None))
+                spill = hats.T @ (a * np.where(inside, -OVERSPRAY_MAX, 1.0 - OVERSPRAY_MAX)) if tight else None
+                out.append(Raster(k, faces, tcp, axis, y_rng, s_rng, hats, hat_m3, spill))
     return out
 
 
@@ -399,15 +411,14 @@ def _solve_at(rasters, rows, G, cost, coupling, share: float):
     return sol, reps
 
 
-def _sized(rasters, rows, deficit, areas, flow_lps: float, flow_min_lps: float | None) -> tuple:
+def _sized(rasters, rows, deficit, areas, flow_lps: float, floor: float) -> tuple:
     """(passes [Pass], flow L/s) of the rasters (step 5): the programme at each flow share of FLOW_SHARES down
-    to flow_min_lps, the largest share within FLOW_TOL of the least concrete of them; each raster's dwell made
-    its speeds (Pass.knots_mps, KNOT_SUB knots per dwell interval)."""
+    to the floor (L/s), the largest share within FLOW_TOL of the least concrete of them; each raster's dwell
+    made its speeds (Pass.knots_mps, KNOT_SUB knots per dwell interval)."""
     from scipy import sparse
 
     G = sparse.hstack([r.hats for r in rasters]).tocsc()
     cost = np.concatenate([r.hat_m3 for r in rasters])
-    floor = flow_lps if flow_min_lps is None else min(float(flow_min_lps), flow_lps)
     shares = [q for q in FLOW_SHARES if q * flow_lps >= floor * (1 - 1e-9)] or [1.0]
     if floor < flow_lps and not any(abs(q * flow_lps - floor) < 1e-9 for q in shares):
         shares.append(floor / flow_lps)
@@ -432,9 +443,8 @@ def _pass_of(r: Raster, x, repeats: int, share: float, flow_lps: float, deficit,
     l_out = np.linspace(0.0, 1.0, (K - 1) * KNOT_SUB + 1)
     c = np.interp(l_out, np.linspace(0.0, 1.0, K), x)
     v = np.clip(repeats * share * UNIT_SPEED_MPS / np.maximum(c, 1e-12), *SPEED_RANGE_MPS)
-    knots = np.concatenate([v] + [(v[::-1] if k % 2 else v)[1:] for k in range(1, repeats)])
-    p = Pass(r.patch, r.faces, r.tcp, r.axis, float(v.max()), repeats, 0.0, r.y_m, r.s_m,
-             float(np.sum(deficit[r.faces] * areas[r.faces])), knots)
+    p = Pass(r.patch, r.faces, r.tcp, r.axis, repeats, 0.0, r.y_m, r.s_m,
+             float(np.sum(deficit[r.faces] * areas[r.faces])), v[traversal(len(v), repeats)])
     tcp, _, speed = pass_polyline(p)
     t = float(np.sum(np.linalg.norm(np.diff(tcp, axis=0), axis=1) / speed))
     return p._replace(volume_m3=flow_lps * 1e-3 * t)

@@ -152,13 +152,13 @@ def solve(rows: Rows, G, cost_m3, lo, hi, spill=None, pairs=None) -> Solution:
     from scipy import sparse
     from scipy.optimize import linprog
 
-    if spill is not None and spill.shape[0]:
-        W = sparse.vstack([(rows.W @ G), spill]).tocsr()
+    A = (rows.W @ G).tocsr()
+    if spill is not None and spill.shape[0]:           # rows in the coefficients themselves: <= 0
         m = spill.shape[0]
-        rows = Rows(W, np.r_[rows.rhs, np.zeros(m)], np.r_[rows.sign, -np.ones(m)],
-                    np.r_[rows.kind, np.full(m, "spill", dtype=object)])
-        G = sparse.identity(W.shape[1], format="csc")
-    A = (rows.W @ G).tocsr() * LITRE
+        A = sparse.vstack([A, spill]).tocsr()
+        rows = rows._replace(rhs=np.r_[rows.rhs, np.zeros(m)], sign=np.r_[rows.sign, -np.ones(m)],
+                             kind=np.r_[rows.kind, np.full(m, "spill", dtype=object)])
+    A = A * LITRE
     k = A.shape[1]
     live = np.diff(A.indptr) > 0
     slack = np.where((rows.sign > 0) & ~live, rows.rhs, 0.0)

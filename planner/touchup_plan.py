@@ -73,15 +73,12 @@ def pass_mesh_path(scene, p, index: int):
     """planner.mesh_path.MeshPath of a pass: its raster run p.repeats times back and forth (the turning point
     not repeated), the frames of planner.touchup.frames, sigma the fraction of its length."""
     from planner.mesh_path import MeshPath
-    from planner.touchup import frames, traversal
+    from planner.touchup import frames, pass_track
 
-    idx = traversal(len(p.tcp), p.repeats)
-    tcp, axis = p.tcp[idx], p.axis[idx]
-    seg = np.linalg.norm(np.diff(tcp, axis=0), axis=1)
-    s = np.r_[0.0, np.cumsum(seg)]
-    length = float(s[-1])
+    tcp, axis, sigma = pass_track(p)
+    length = float(np.sum(np.linalg.norm(np.diff(tcp, axis=0), axis=1)))
     return MeshPath(frames(tcp, axis), tcp, axis, index, 0.5 * (p.y_m[0] + p.y_m[1]),
-                    np.asarray(scene.axis_xz, np.float64), length, length, s / max(length, 1e-12))
+                    np.asarray(scene.axis_xz, np.float64), length, length, sigma)
 
 
 def _joint_samples(qa, qb, step_rad: float = TRANSIT_STEP_RAD) -> np.ndarray:
