@@ -155,6 +155,7 @@ def _compile_and_store(jitted, args, static, key: str):
     from jax._src import config as jax_config
 
     lowered = jitted.lower(*args, **static)
+    _decide_xla_cache_first()
     with jax_config.enable_compilation_cache(False):      # this thread only: others' compilations still use it
         compiled = lowered.compile()
     try:
@@ -166,6 +167,16 @@ def _compile_and_store(jitted, args, static, key: str):
     except Exception:                              # not serializable here, or an unwritable cache: just run it
         pass
     return compiled
+
+
+def _decide_xla_cache_first() -> None:
+    """jax decides ONCE per process, at its first compilation, whether the persistent XLA cache is used
+    (jax._src.compilation_cache.is_cache_used, memoised). Have it decide now, with the cache on: were the first
+    compilation of a process this module's own (the cache off around it), every later one would neither read
+    nor fill the XLA cache (a first run on a fresh cache wrote nothing to xla/)."""
+    from jax._src import compilation_cache, xla_bridge
+
+    compilation_cache.is_cache_used(xla_bridge.get_backend())
 
 
 def _trim(folder: str, max_bytes: int) -> None:

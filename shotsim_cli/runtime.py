@@ -18,8 +18,12 @@ The test suite's settings (`apply_for_tests`): the coarser size ladder 4 (fewer 
 compilations; results never depend on it), one LLVM code-generation thread per compilation
 (`--xla_cpu_parallel_codegen_split_count=1`: two workers already fill two cores) and LLVM optimisation level 0
 (`--xla_backend_optimization_level=0`: the suite is compile-bound; every test passes at the default level
-too), a private persistent compilation cache (SHOTSIM_TEST_NO_COMPILE_CACHE=1: none), and the user's own
-XLA_FLAGS kept in SHOTSIM_TEST_USER_XLA_FLAGS (a child process can run under them).
+too), a private persistent compilation cache (SHOTSIM_TEST_NO_COMPILE_CACHE=1: none), the user's own
+XLA_FLAGS kept in SHOTSIM_TEST_USER_XLA_FLAGS (a child process can run under them), and jax's report of the
+constants a trace captures (`JAX_CAPTURED_CONSTANTS_WARN_BYTES` = TEST_CAPTURED_BYTES, with where they were
+captured): a scene, layer or plan closed over by a jitted function instead of passed to it becomes constants of
+the program, which costs about twice its tracing and compilation (BENCHMARKS.md "Test suite"); the suite turns
+that warning into a failure (pyproject.toml, filterwarnings).
 """
 from __future__ import annotations
 
@@ -67,6 +71,7 @@ CPU_OPTIONS = {"xla_cpu_use_fusion_emitters": "false"}
 HOST_DEVICES_FLAG = "xla_force_host_platform_device_count"
 TEST_OPTIONS = {"xla_cpu_parallel_codegen_split_count": "1", "xla_backend_optimization_level": "0"}
 TEST_LADDER = "4"
+TEST_CAPTURED_BYTES = 16 * 1024     # constants a test's program may capture: a few small tables, no per-face array
 
 
 def _check(name: str) -> str:
@@ -189,6 +194,8 @@ def apply_for_tests(environ=None) -> dict:
         env["JAX_COMPILATION_CACHE_DIR"] = test_cache
         env.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
         env.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "-1")
+    env.setdefault("JAX_CAPTURED_CONSTANTS_WARN_BYTES", str(TEST_CAPTURED_BYTES))
+    env.setdefault("JAX_CAPTURED_CONSTANTS_REPORT_FRAMES", "4")
     add_xla_flags(TEST_OPTIONS, env)
     out = apply(host_devices=False, environ=env)
     return dict(out, test_cache=test_cache)

@@ -67,14 +67,17 @@ def offset_search(sim: Simulator, traj: Trajectory, increments, *, refine_steps:
 
     spec = sim.spec(traj, n_vertices=nv, n_steps=ns)
 
-    def J(d):
-        t = a0._replace(y0=a0.y0 - d)
-        h2, _, _, _ = simulate_phases(sim.dev, t, spec, smooth_cm=objective.thickness_smooth_cm)
+    def J(d, dev, h1_sorted, a, y_hi):
+        t = a._replace(y0=a.y0 - d)
+        h2, _, _, _ = simulate_phases(dev, t, spec, smooth_cm=objective.thickness_smooth_cm)
         ylo2, _ = section_window(t, path=traj.path, footprint_m=objective.footprint_m)
-        st = soft_stats(h1j + h2[0], sim.dev.face_y, sim.dev.face_z, sim.dev.ground_z, ylo2, yhi1, objective)
+        st = soft_stats(h1_sorted + h2[0], dev.face_y, dev.face_z, dev.ground_z, ylo2, y_hi, objective)
         return st["nstd"]
 
-    vg = jax.jit(jax.value_and_grad(J))
+    # the scene, the first layer and the set are arguments, not constants captured by the trace (which would
+    # cost about twice the tracing and compilation)
+    value_and_grad = jax.jit(jax.value_and_grad(J))
+    vg = lambda d: value_and_grad(d, sim.dev, h1j, a0, yhi1)
     step = inc[1] - inc[0] if len(inc) > 1 else 0.05
     d, trace = best["increment"], []
     m_prev = g_prev = None

@@ -259,15 +259,20 @@ def optimise(sim, base: Trajectory, tg: dict, lo, hi, o: SectionsOptions, say, o
     opt = optax.adam(o.learning_rate)
     traces = []
 
-    def loss(u, dev, cap):
-        p = lo_j + (hi_j - lo_j) * jax.nn.sigmoid(u)
+    # the scene, the per-face target and weights, the set and the box are arguments of the step, not constants
+    # captured by its trace: the program's cache key is then the same for every scan of the same size class
+    data = (arrays, target, weight, y0, lo_j, hi_j)
+
+    def loss(u, dev, cap, data):
+        a, tgt, w, y0_first, lo_b, hi_b = data
+        p = lo_b + (hi_b - lo_b) * jax.nn.sigmoid(u)
         knots, f, incs = split_vector(p, o, jnp)
-        return run_objective(dev, arrays, y0, knots, f, incs, target, weight, spec, tspec, share_max=cap)
+        return run_objective(dev, a, y0_first, knots, f, incs, tgt, w, spec, tspec, share_max=cap)
 
     @jax.jit
-    def step(u, state, dev, cap):
+    def step(u, state, dev, cap, data):
         traces.append(1)
-        (J, aux), g = jax.value_and_grad(loss, has_aux=True)(u, dev, cap)
+        (J, aux), g = jax.value_and_grad(loss, has_aux=True)(u, dev, cap, data)
         upd, state = opt.update(g, state, u)
         return optax.apply_updates(u, upd), state, J, aux
 
@@ -279,11 +284,11 @@ def optimise(sim, base: Trajectory, tg: dict, lo, hi, o: SectionsOptions, say, o
     u = jnp.asarray(np.log(z / (1 - z)), jnp.float32)
     state = opt.init(u)
     # the share cap: the start's (the best uniform plan's) smooth share below target, from one step at no cap
-    cap = jnp.float32(float(step(u, state, sim.dev, jnp.float32(1.0))[3]["below"]) if o.w_share > 0 else 1.0)
+    cap = jnp.float32(float(step(u, state, sim.dev, jnp.float32(1.0), data)[3]["below"]) if o.w_share > 0 else 1.0)
     say(f"sections adam: smooth share below target at most the uniform plan's {100 * float(cap):.2f} %")
     best_J, best_u, trace = np.inf, u, []
     for it in range(o.steps + 1):
-        u_next, state_next, J, aux = step(u, state, sim.dev, cap)
+        u_next, state_next, J, aux = step(u, state, sim.dev, cap, data)
         J = float(J)
         trace.append(J)
         if np.isfinite(J) and J < best_J:

@@ -136,8 +136,9 @@ def test_new_mesh_of_the_same_size_class_compiles_once(coarse_scene):
 
 
 
-# One process with the cache on (as the CLI): simulate one set on a saved scene; report which functions jax
-# traced, the heightmap's bytes (sha256) and the stored executables.
+# One process with the cache on (as the CLI): simulate one set on a saved scene and run one program of jax's own
+# path; report which functions jax traced, the heightmap's bytes (sha256), the stored executables and the files
+# of jax's XLA cache.
 EXE_RUN = r"""
 import hashlib, json, os, sys
 from shotsim_cli import runtime
@@ -151,16 +152,21 @@ from shotsim import Simulator, Trajectory, load_scene
 sim = Simulator(load_scene(sys.argv[2]))
 out = sim.run(Trajectory(path="straight", speed=0.5, y0=0.1))
 h = sim.to_mesh_order(out.heightmap)
-exe = os.path.join(sys.argv[1], "exe")
+float(jax.jit(lambda x: (x * x).sum())(out.heightmap))     # a program of jax's own path, after the stored ones
+exe, xla = os.path.join(sys.argv[1], "exe"), os.path.join(sys.argv[1], "xla")
 print(json.dumps({"h": hashlib.sha256(h.tobytes()).hexdigest(), "sum": float(h.sum()), "traced": sorted(map(str, traced)),
-                  "files": sorted(os.listdir(exe)) if os.path.isdir(exe) else []}))
+                  "files": sorted(os.listdir(exe)) if os.path.isdir(exe) else [],
+                  "xla": sorted(os.listdir(xla)) if os.path.isdir(xla) else []}))
 """
 
 
 def test_second_process_runs_the_stored_executables(tmp_path):
     """`compile_cache.call` with the CLI's executor (shotsim_cli.exe_cache): the first process traces and stores
     simulate_one and the sizing passes, a second runs them without tracing, with the same bytes as the plain
-    jitted call here; a corrupt entry is compiled again (same bytes) and replaced."""
+    jitted call here; a corrupt entry is compiled again (same bytes) and replaced. The first process also fills
+    jax's XLA cache with its other programs (jax decides once per process whether that cache is used: the
+    executor's own compilations, which run with it off, must not be the ones that decide), and the second
+    compiles none of those again."""
     from planner.scene_build import build_scene
     from planner.tunnel import make_tunnel
     from shotsim import Simulator, Trajectory, save_scene
@@ -182,9 +188,11 @@ def test_second_process_runs_the_stored_executables(tmp_path):
     kernels = {"simulate_one", "_extents", "_path_summary"}
     assert kernels <= set(first["traced"]) and first["sum"] > 0
     assert {f.split("-")[0] for f in first["files"]} == kernels
+    assert any(f.endswith("-cache") for f in first["xla"]), first["xla"]     # the first run fills jax's cache too
     second = run()
     assert not kernels & set(second["traced"]), second["traced"]
     assert second["files"] == first["files"] and second["h"] == first["h"]
+    assert second["xla"] == first["xla"]                                      # nothing compiled the second time
     import hashlib
     assert first["h"] == hashlib.sha256(np.asarray(h_here).tobytes()).hexdigest()
     one = next(f for f in first["files"] if f.startswith("simulate_one-"))

@@ -11,7 +11,7 @@ import pytest
 from shotsim import Goal, Trajectory, reference
 from shotsim.goal import CONCRETE, GoalError, concrete_terms
 from shotsim.objective import ObjectiveSpec, concrete_value, lining_objective, objective_sizes, rule_stats
-from test_lining_objective import _arrays, _f64, fd_batch, plan, sim  # noqa: F401 (the coarse scene's fixtures, shared)
+from test_lining_objective import _arrays, _f64, _value_and_grad, fd_batch, plan, sim  # noqa: F401 (the coarse scene's fixtures, shared)
 
 BANE_NOR = Goal.parse("mean>=60mm,min>=40mm", minimise=CONCRETE)
 NAMES = ("speed", "radius", "frequency", "z_start")
@@ -78,14 +78,14 @@ def test_concrete_per_metre_and_gradient_float64(sim, plan):
         nv, ns = objective_sizes(sim.measure(batch), sim.ladder)
         ss = sim.spec(batch[0], n_vertices=nv, n_steps=ns)
         dev, pl = _f64(sim.dev), _f64(plan)
-        f = lambda t, d: lining_objective(dev, t, d, ss, spec_goal, pl)
-        J, aux = jax.jit(jax.vmap(f))(_arrays(batch, jnp.float64), jnp.asarray(incs, jnp.float64))
+        value, value_and_grad = _value_and_grad(sim, pl, nv, ns, dev, batch[0], spec=spec_goal)
+        J, aux = value(_arrays(batch, jnp.float64), jnp.asarray(incs, jnp.float64))
         J = np.asarray(J)
         assert J.dtype == np.float64 and np.isfinite(J).all()
         n_per = 1 + 4 * (len(NAMES) + 1)
         rows_g = [0, n_per]
-        (Jg, aux_g), (gt, gd) = jax.jit(jax.vmap(jax.value_and_grad(f, argnums=(0, 1), has_aux=True)))(
-            _arrays([batch[i] for i in rows_g], jnp.float64), jnp.asarray([incs[i] for i in rows_g], jnp.float64))
+        (Jg, aux_g), (gt, gd) = value_and_grad(_arrays([batch[i] for i in rows_g], jnp.float64),
+                                               jnp.asarray([incs[i] for i in rows_g], jnp.float64))
         assert np.asarray(Jg) == pytest.approx(J[rows_g], rel=1e-12)
         conc = np.asarray(aux_g["concrete_m3_per_m"])
         assert (np.asarray(Jg) > conc + 1e-6).any()                 # a rule is missed at one point: a penalty

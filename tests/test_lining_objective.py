@@ -2,6 +2,7 @@
 schedule (issue 16) AND the increment against float64 central differences (as tests/test_objective.py), and
 agreement of its lining statistics with shotsim.lining's exact metrics on the exact kernel's layer."""
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -38,12 +39,16 @@ def _arrays(trajs, dtype):
     return TrajArrays(*(jnp.asarray(np.array([getattr(t, n) for t in trajs]), dtype) for n in TrajArrays._fields))
 
 
-def _value_and_grad(sim, plan, nv, ns, dev, traj):
+def _value_and_grad(sim, plan, nv, ns, dev, traj, spec=SPEC):
     """The vmapped objective's (value, aux) and its (value, aux), gradient, jitted: the finite differences need
-    only values, so only the points whose gradient is checked pay for the reverse pass."""
+    only values, so only the points whose gradient is checked pay for the reverse pass. The scene and the plan
+    are arguments of both programs, not constants captured by their traces (which would cost about twice the
+    tracing and compilation); the returned functions take (trajs, increments)."""
     ss = sim.spec(traj, n_vertices=nv, n_steps=ns)
-    f = lambda t, d: lining_objective(dev, t, d, ss, SPEC, plan)
-    return jax.jit(jax.vmap(f)), jax.jit(jax.vmap(jax.value_and_grad(f, argnums=(0, 1), has_aux=True)))
+    f = lambda dv, pl, t, d: lining_objective(dv, t, d, ss, spec, pl)
+    vg = jax.value_and_grad(f, argnums=(2, 3), has_aux=True)
+    batched = lambda g: functools.partial(jax.jit(jax.vmap(g, in_axes=(None, None, 0, 0))), dev, plan)
+    return batched(f), batched(vg)
 
 
 def _with(t: Trajectory, name: str, delta: float) -> Trajectory:
@@ -153,8 +158,9 @@ def test_lining_stats_match_the_exact_lining(sim, plan):
     exact = dataclasses.replace(SPEC, thickness_smooth_cm=0.0)
     from shotsim.objective import simulate_phases
 
-    f = jax.jit(lambda a, d: (lining_objective(sim.dev, a, d, ss, exact, plan),
-                              simulate_phases(sim.dev, a, ss, smooth_end=True)[0][0]))   # + the objective's layer
+    f = functools.partial(jax.jit(lambda dv, pl, a, d: (lining_objective(dv, a, d, ss, exact, pl),
+                                                        simulate_phases(dv, a, ss, smooth_end=True)[0][0])),
+                          sim.dev, plan)                                  # + the objective's layer
     (J, aux), h_end = f(t.arrays(), jnp.float32(0.5))
     m = lining_metrics(plan, h_end, jnp.array([0.5]))
     n = int(np.max(plan.slot_nf))           # the same layer's window sums, in another program

@@ -1,6 +1,7 @@
 """The differentiable objective (shotsim.objective): gradients against central finite differences in
 float64, no NaN on a dense grid of valid points, agreement with the exact kernel and metrics, phases."""
 import dataclasses
+import functools
 import os
 
 import jax
@@ -26,14 +27,23 @@ def _sizes(sim, trajs):
     return objective_sizes(sim.measure(trajs), sim.ladder)
 
 
-def _objective(sim, path, nv, ns, spec=SPEC, n_phases=1, dev=None):
-    dev = dev if dev is not None else sim.dev
+def _objective(sim, path, nv, ns, spec=SPEC, n_phases=1):
+    """(dev, t) -> section_objective: the scene is an argument of the programs built on it, not a constant
+    captured by their trace (a captured scene costs about twice the tracing and compilation)."""
     ss = sim.spec(Trajectory(path=path), n_vertices=nv, n_steps=ns, n_phases=n_phases)
-    return lambda t: section_objective(dev, t, ss, spec)
+    return lambda dev, t: section_objective(dev, t, ss, spec)
+
+
+def _batched_value(sim, path, nv, ns, dev=None):
+    """(trajs (B,)) -> (J (B,), aux): jitted, vmapped over the sets, on dev (default sim.dev)."""
+    f = jax.jit(jax.vmap(_objective(sim, path, nv, ns), in_axes=(None, 0)))
+    return functools.partial(f, sim.dev if dev is None else dev)
 
 
 def _batched_value_and_grad(sim, path, nv, ns, spec=SPEC, n_phases=1, dev=None):
-    return jax.jit(jax.vmap(jax.value_and_grad(_objective(sim, path, nv, ns, spec, n_phases, dev), has_aux=True)))
+    """(trajs (B,)) -> ((J, aux), gradient in the TrajArrays), jitted, vmapped over the sets, on dev."""
+    vg = jax.value_and_grad(_objective(sim, path, nv, ns, spec, n_phases), argnums=1, has_aux=True)
+    return functools.partial(jax.jit(jax.vmap(vg, in_axes=(None, 0))), sim.dev if dev is None else dev)
 
 
 def _f64(tree):
@@ -85,7 +95,7 @@ def test_gradient_matches_central_differences_float64(sim, path):
         # the differences need only values: the reverse pass runs at the points alone (its run time is ~10x
         # the value's per row), the values of the whole batch come from the value-only program
         f64_dev = _f64(sim.dev)
-        J, aux = jax.jit(jax.vmap(_objective(sim, path, nv, ns, dev=f64_dev)))(_f64_arrays(batch))
+        J, aux = _batched_value(sim, path, nv, ns, dev=f64_dev)(_f64_arrays(batch))
         J = np.asarray(J)
         assert J.dtype == np.float64 and np.isfinite(J).all()
         stride = 1 + 4 * len(names)

@@ -214,12 +214,13 @@ def test_gradients_are_finite(coarse_scene):
     tr = Trajectory(path="straight-circles", speed=0.5, radius=0.35, frequency=5.0)
     sh = sim.shapes(tr)
 
-    def f(speed, radius):
+    def f(speed, radius, dev):
         a = tr.arrays()._replace(speed=speed, radius=radius)
-        out = simulate_one(sim.dev, a, sim.spec(tr, n_vertices=sh.n_vertices, n_steps=sh.n_steps))
+        out = simulate_one(dev, a, sim.spec(tr, n_vertices=sh.n_vertices, n_steps=sh.n_steps))
         return out.metrics["mean_cm_2_3"]
 
-    g = jax.jit(jax.grad(f, argnums=(0, 1)))(jnp.float32(0.5), jnp.float32(0.35))   # one program, not op by op
+    # one program, not op by op; the scene an argument, not a constant of the trace
+    g = jax.jit(jax.grad(f, argnums=(0, 1)))(jnp.float32(0.5), jnp.float32(0.35), sim.dev)
     assert all(np.isfinite(float(x)) for x in g)
     assert float(g[0]) < 0                          # faster -> thinner
 

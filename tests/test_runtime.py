@@ -101,3 +101,20 @@ def test_every_variable_is_the_runtimes_and_in_the_readme():
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
     table = set(re.findall(r"^\| `(SHOTSIM_[A-Z0-9_]+)` \|", readme, flags=re.M))
     assert table == names, (sorted(names - table), sorted(table - names))
+
+
+def test_a_program_that_captures_a_scene_sized_array_fails_the_suite():
+    """The suite's settings make jax report the constants a trace captures (JAX_CAPTURED_CONSTANTS_WARN_BYTES =
+    runtime.TEST_CAPTURED_BYTES) and pyproject.toml turns the report into a failure: an array closed over by a
+    jitted function is compiled into the program (its cache key then changes with the data), one passed to it is
+    not."""
+    import jax
+    import jax.numpy as jnp
+
+    assert os.environ["JAX_CAPTURED_CONSTANTS_WARN_BYTES"] == str(runtime.TEST_CAPTURED_BYTES)
+    face_z = jnp.full(runtime.TEST_CAPTURED_BYTES // 2, 0.25, jnp.float32)   # 32 KiB: a small scene's face column
+    with pytest.raises(UserWarning, match="constants were captured"):
+        jax.jit(lambda h: jnp.sum(h * face_z))(jnp.float32(2.0))
+    assert float(jax.jit(lambda h, z: jnp.sum(h * z))(jnp.float32(2.0), face_z)) == 0.5 * face_z.size   # exact
+    small = jnp.arange(64, dtype=jnp.float32)                                  # a small table may be captured
+    assert float(jax.jit(lambda h: jnp.sum(h * small))(jnp.float32(1.0))) == 64 * 63 / 2

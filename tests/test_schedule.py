@@ -93,7 +93,8 @@ def test_step_positions_match_the_ode_reference_circles(circle_runs):
 def test_step_positions_match_the_ode_reference_zigzag(sim):
     """As the circles, for a zigzag (trajectory_steps alone, no deposit: a cheap compilation)."""
     spec = sim.spec(ZIGZAG_CASES[0], n_vertices=2048, n_steps=512)
-    pv, st, vols, n_real = jax.jit(jax.vmap(lambda a: trajectory_steps(sim.dev, a, spec)))(stack_arrays(ZIGZAG_CASES))
+    pv, st, vols, n_real = jax.jit(jax.vmap(lambda d, a: trajectory_steps(d, a, spec), in_axes=(None, 0)))(
+        sim.dev, stack_arrays(ZIGZAG_CASES))          # the scene an argument, not a constant of the trace
     for b, t in enumerate(ZIGZAG_CASES):
         one = jax.tree_util.tree_map(lambda x: np.asarray(x)[b], pv)
         _check_steps(t, np.asarray(st.tcp[b]), np.asarray(st.axis[b]), np.asarray(st.valid[b]),
@@ -144,14 +145,14 @@ def test_pump_phases_are_locked_under_a_schedule(sim):
     K = 3
     sizes = dict(n_vertices=CIRCLE_SHAPES.n_vertices, n_steps=CIRCLE_SHAPES.n_steps)
     a = LOCKED.arrays()
-    h, n_real, _, _ = jax.jit(lambda t: simulate_phases(sim.dev, t, sim.spec(LOCKED, n_phases=K, **sizes)))(a)
+    h, n_real, _, _ = jax.jit(lambda d, t: simulate_phases(d, t, sim.spec(LOCKED, n_phases=K, **sizes)))(sim.dev, a)
     h = np.asarray(h)
     shift = [a.period * np.float32(k) / np.float32(K) for k in range(K)]          # the kernel's float32 shifts
     alone = [a._replace(phase=a.phase + s, sync_phase=a.sync_phase + s) for s in shift]
     open_loop = [a._replace(phase=a.phase + s) for s in shift[1:]]
     one = sim.spec(LOCKED, **sizes)
     stacked = jax.tree_util.tree_map(lambda *x: np.stack(x), *(alone + open_loop))
-    ref, n_ref, _, _ = jax.jit(jax.vmap(lambda t: simulate_phases(sim.dev, t, one)))(stacked)
+    ref, n_ref, _, _ = jax.jit(jax.vmap(lambda d, t: simulate_phases(d, t, one), in_axes=(None, 0)))(sim.dev, stacked)
     ref = np.asarray(ref)[:, 0]
     assert int(n_real) == int(n_ref[0]) and int(np.max(n_ref)) < CIRCLE_SHAPES.n_steps - 8
     for k in range(K):

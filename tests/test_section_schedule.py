@@ -113,14 +113,15 @@ def test_run_objective_gradient_matches_central_differences_float64(small_sim):
         dev, arr = _f64(sim.dev), _f64(kb.arrays())
         tgt, w = jnp.asarray(tg["target_m"]), jnp.asarray(tg["weight_m2"])
 
-        def J(x):
+        def J(x, dv, a, tg_m, w_m2):
             k, ff, ii = x[:9].reshape(3, 3), x[9:12], x[12:]
             # the sweep's judged form: excess + the share's hinge, active (cap 0: every smooth share is above it)
-            return run_objective(dev, arr, jnp.float64(0.25), k, ff, ii, tgt, w, spec, TS_JUDGED,
+            return run_objective(dv, a, jnp.float64(0.25), k, ff, ii, tg_m, w_m2, spec, TS_JUDGED,
                                  share_max=jnp.float64(0.0))[0]
 
+        data = (dev, arr, tgt, w)       # arguments of both programs, not constants captured by their traces
         x0 = np.concatenate([knots.ravel(), f, inc])
-        g = np.asarray(jax.jit(jax.grad(J))(jnp.asarray(x0)))
+        g = np.asarray(jax.jit(jax.grad(J))(jnp.asarray(x0), *data))
         idx = [0, 4, 8, 9, 10, 12, 13]
         steps = [1e-7 * max(abs(x0[i]), 0.1) for i in idx]
         pts = []
@@ -129,7 +130,7 @@ def test_run_objective_gradient_matches_central_differences_float64(small_sim):
                 e = np.zeros_like(x0)
                 e[i] = m * s
                 pts.append(x0 + e)
-        vals = np.asarray(jax.jit(jax.vmap(J))(jnp.asarray(np.array(pts))))
+        vals = np.asarray(jax.jit(jax.vmap(J, in_axes=(0, None, None, None, None)))(jnp.asarray(np.array(pts)), *data))
     checked, rows = 0, []
     for n, (i, s) in enumerate(zip(idx, steps)):
         v = vals[4 * n: 4 * n + 4]
