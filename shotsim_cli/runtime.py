@@ -22,8 +22,8 @@ too), a private persistent compilation cache (SHOTSIM_TEST_NO_COMPILE_CACHE=1: n
 XLA_FLAGS kept in SHOTSIM_TEST_USER_XLA_FLAGS (a child process can run under them), and jax's report of the
 constants a trace captures (`JAX_CAPTURED_CONSTANTS_WARN_BYTES` = TEST_CAPTURED_BYTES, with where they were
 captured): a scene, layer or plan closed over by a jitted function instead of passed to it becomes constants of
-the program, which costs about twice its tracing and compilation (BENCHMARKS.md "Test suite"); the suite turns
-that warning into a failure (pyproject.toml, filterwarnings).
+the program, whose persistent-cache key then changes with the data (BENCHMARKS.md "A new scan of the same size
+class"); the suite turns that warning into a failure (pyproject.toml, filterwarnings).
 """
 from __future__ import annotations
 

@@ -74,8 +74,8 @@ def offset_search(sim: Simulator, traj: Trajectory, increments, *, refine_steps:
         st = soft_stats(h1_sorted + h2[0], dev.face_y, dev.face_z, dev.ground_z, ylo2, y_hi, objective)
         return st["nstd"]
 
-    # the scene, the first layer and the set are arguments, not constants captured by the trace (which would
-    # cost about twice the tracing and compilation)
+    # the scene, the first layer and the set are arguments, not constants captured by the trace: the program's
+    # cache key is then the same for every scan of the same size class
     value_and_grad = jax.jit(jax.value_and_grad(J))
     vg = lambda d: value_and_grad(d, sim.dev, h1j, a0, yhi1)
     step = inc[1] - inc[0] if len(inc) > 1 else 0.05

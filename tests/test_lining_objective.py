@@ -42,8 +42,8 @@ def _arrays(trajs, dtype):
 def _value_and_grad(sim, plan, nv, ns, dev, traj, spec=SPEC):
     """The vmapped objective's (value, aux) and its (value, aux), gradient, jitted: the finite differences need
     only values, so only the points whose gradient is checked pay for the reverse pass. The scene and the plan
-    are arguments of both programs, not constants captured by their traces (which would cost about twice the
-    tracing and compilation); the returned functions take (trajs, increments)."""
+    are arguments of both programs, not constants captured by their traces (the suite fails on a program
+    capturing a scene: shotsim_cli.runtime.apply_for_tests); the returned functions take (trajs, increments)."""
     ss = sim.spec(traj, n_vertices=nv, n_steps=ns)
     f = lambda dv, pl, t, d: lining_objective(dv, t, d, ss, spec, pl)
     vg = jax.value_and_grad(f, argnums=(2, 3), has_aux=True)

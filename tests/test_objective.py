@@ -29,7 +29,7 @@ def _sizes(sim, trajs):
 
 def _objective(sim, path, nv, ns, spec=SPEC, n_phases=1):
     """(dev, t) -> section_objective: the scene is an argument of the programs built on it, not a constant
-    captured by their trace (a captured scene costs about twice the tracing and compilation)."""
+    captured by their trace (the suite fails on a program capturing a scene: shotsim_cli.runtime.apply_for_tests)."""
     ss = sim.spec(Trajectory(path=path), n_vertices=nv, n_steps=ns, n_phases=n_phases)
     return lambda dev, t: section_objective(dev, t, ss, spec)
 
