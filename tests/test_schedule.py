@@ -137,9 +137,10 @@ LOCKED = dataclasses.replace(CIRCLES, speed_knots=(1.0, 1.0, 1.0, 1.0), off_spee
 
 def test_pump_phases_are_locked_under_a_schedule(sim):
     """simulate_phases of a scheduled set over K = 3 pump phases: phase k is the set with its phase (flow AND
-    g's sync_phase) moved by k P / K run alone (K = 1), within 1e-6 m (float32 sums in another order: ~2e-6 x
-    max); the open-loop phase (only the flow's phase moved, g on the nominal clock) differs by > 5 % of max
-    (54 % and 86 % here)."""
+    g's sync_phase) moved by k P / K run alone (K = 1), within tol.heightmap of max: two float32 evaluations
+    of one trajectory, the phase shifted inside the kernel in one and in the set in the other (3.8e-4 x max
+    here; 1.3e-6 m of 0.06 m measured under AVX2). The open-loop phase (only the flow's phase moved, g on the
+    nominal clock) differs by > 5 % of max (54 % and 86 % here)."""
     from shotsim.objective import simulate_phases
 
     K = 3
@@ -155,8 +156,9 @@ def test_pump_phases_are_locked_under_a_schedule(sim):
     ref, n_ref, _, _ = jax.jit(jax.vmap(lambda d, t: simulate_phases(d, t, one), in_axes=(None, 0)))(sim.dev, stacked)
     ref = np.asarray(ref)[:, 0]
     assert int(n_real) == int(n_ref[0]) and int(np.max(n_ref)) < CIRCLE_SHAPES.n_steps - 8
+    bound = tol.heightmap(int(n_real))
     for k in range(K):
-        assert np.abs(h[k] - ref[k]).max() <= 1e-6, (k, np.abs(h[k] - ref[k]).max(), ref[k].max())
+        assert np.abs(h[k] - ref[k]).max() <= bound * ref[k].max(), (k, np.abs(h[k] - ref[k]).max(), ref[k].max())
         if k:
             gap = np.abs(h[k] - ref[K + k - 1]).max()
             assert gap > 0.05 * ref[k].max(), (k, gap)
