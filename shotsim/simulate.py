@@ -359,14 +359,17 @@ class Simulator:
 
     # sizes --------------------------------------------------------------------------------------------
     def measure(self, trajs, *, on_vertices=None) -> list[Shapes]:
-        """Validate sets of one path type and points_per_circle and size them (two small vmapped calls):
-        polygon vertices and steps, each padded on the size ladder. Raises ParamError for a set whose
-        path leaves the wall. on_vertices(n_vertices): called between the two calls with the polygon size
-        that fits every set (the largest Shapes.n_vertices; a caller can start compiling with it)."""
+        """Validate sets of one path type and points_per_circle and size them (two small vmapped calls over the
+        sets, their count padded on the size ladder): polygon vertices and steps, each padded on the size
+        ladder. Raises ParamError for a set whose path leaves the wall. on_vertices(n_vertices): called
+        between the two calls with the polygon size that fits every set (the largest Shapes.n_vertices; a
+        caller can start compiling with it)."""
         trajs = [t.validate() for t in trajs]
         spec = self.spec(_one_kind(trajs), n_vertices=0)
-        arrays = stack_arrays(trajs)
-        S = np.asarray(compile_cache.call(_extents, self.dev, arrays, spec=spec), np.float64)
+        # the batch padded on the size ladder with copies of the first set (their sizes are not read), so that
+        # sizing a few more or fewer sets runs the same two compiled programs
+        arrays = stack_arrays(trajs + trajs[:1] * (padded(len(trajs), multiple=1, ratio=self.ladder) - len(trajs)))
+        S = np.asarray(compile_cache.call(_extents, self.dev, arrays, spec=spec), np.float64)[:len(trajs)]
         bad = ~(np.isfinite(S) & (S > 0))
         if bad.any():
             raise ParamError(f"path leaves the wall: no section found at y0 {trajs[int(np.argmax(bad))].y0} m")
@@ -378,8 +381,8 @@ class Simulator:
         spec = dataclasses.replace(spec, n_vertices=self.padded(int(need.max()) + 1))
         if on_vertices is not None:
             on_vertices(spec.n_vertices)
-        length, on_wall, y_min, y_max, t_proj = map(np.asarray, compile_cache.call(_path_summary, self.dev, arrays,
-                                                                                  spec=spec))
+        summary = compile_cache.call(_path_summary, self.dev, arrays, spec=spec)
+        length, on_wall, y_min, y_max, t_proj = (np.asarray(x)[:len(trajs)] for x in summary)
         y_lo, y_hi = self.scene.y_range
         out = []
         for t, k, L, ok, a, b, T in zip(trajs, need, length, on_wall, y_min, y_max, t_proj):

@@ -178,6 +178,21 @@ def test_no_recompile_for_new_values(default_sim):
     assert float(out.metrics["mean_cm"]) > 0
 
 
+def test_sizing_a_few_more_sets_compiles_nothing(default_scene):
+    """Simulator.measure pads its batch on the size ladder (ratio 4: 2, 3 and 4 sets are sized as 4): the
+    second and third calls run the first call's two programs, and each set gets the sizes it gets alone."""
+    from shotsim.simulate import Simulator, _extents, _path_summary
+    sim = Simulator(default_scene, ladder=4.0)
+    trajs = [Trajectory(path="straight-circles", speed=v, radius=0.3, frequency=3.0) for v in (0.5, 0.4, 0.45, 0.6)]
+    first = sim.measure(trajs[:2])
+    n0 = (_extents._cache_size(), _path_summary._cache_size())
+    third, fourth = sim.measure(trajs[:3]), sim.measure(trajs)
+    assert (_extents._cache_size(), _path_summary._cache_size()) == n0
+    assert first == third[:2] and third == fourth[:3]
+    assert [s.n_steps_real for s in fourth] == [sim.shapes(t).n_steps_real for t in trajs]
+    assert len({s.n_steps_real for s in fourth}) == 4            # four different sets, not four copies of one
+
+
 def test_batch_rows_equal_single_runs(default_sim):
     trajs = [Trajectory(path="straight-circles", speed=v, radius=r, frequency=f)
              for v, r, f in [(0.5, 0.35, 5.0), (0.3, 0.1, 2.0), (0.45, 0.5, 1.0)]]
