@@ -79,23 +79,7 @@ def offset_search(sim: Simulator, traj: Trajectory, increments, *, refine_steps:
     value_and_grad = jax.jit(jax.value_and_grad(J))
     vg = lambda d: value_and_grad(d, sim.dev, h1j, a0, yhi1)
     step = inc[1] - inc[0] if len(inc) > 1 else 0.05
-    d, trace = best["increment"], []
-    m_prev = g_prev = None
-    for _ in range(refine_steps):
-        v, g = vg(jnp.float32(d))
-        v, g = float(v), float(g)
-        trace.append((d, v))
-        if not np.isfinite(g) or g == 0:
-            break
-        # secant (Newton on the derivative) where the curvature is positive, else a bounded gradient step
-        if g_prev is not None and (g - g_prev) * (d - m_prev) > 0:
-            nxt = d - g * (d - m_prev) / (g - g_prev)
-        else:
-            nxt = d - np.sign(g) * 0.25 * step
-        nxt = float(np.clip(nxt, max(lo_d, d - step), min(hi_d, d + step)))
-        m_prev, g_prev, d = d, g, nxt
-        if abs(d - m_prev) < 1e-4:
-            break
+    d, trace = _refine(lambda x: vg(jnp.float32(x)), best["increment"], step, lo_d, hi_d, refine_steps)
     if abs(d - best["increment"]) > 1e-6:
         h2 = heightmaps(sim, [dataclasses.replace(traj, y0=traj.y0 - d)])[0]
         m = whole_section(sim, h1 + h2)
@@ -105,6 +89,29 @@ def offset_search(sim: Simulator, traj: Trajectory, increments, *, refine_steps:
     lin = lining_at(sim, traj, h1, [g[0] for g in grid] + [best["increment"]], t_proj)
     best["lining"] = lin.pop()
     return {"single": single, "grid": grid, "best": best, "refine_trace": trace, "lining": lin}
+
+
+def _refine(value_and_grad, d: float, step: float, lo_d: float, hi_d: float, n_steps: int):
+    """At most n_steps of a secant search (Newton on the derivative) for the minimum of J(d) from d (m), where the
+    curvature is positive, else a bounded gradient step; every step within +-step (m) and [lo_d, hi_d].
+    value_and_grad(d) -> (J, dJ/dd). Returns (the last d, [(d, J)] of every evaluation)."""
+    trace = []
+    m_prev = g_prev = None
+    for _ in range(n_steps):
+        v, g = value_and_grad(d)
+        v, g = float(v), float(g)
+        trace.append((d, v))
+        if not np.isfinite(g) or g == 0:
+            break
+        if g_prev is not None and (g - g_prev) * (d - m_prev) > 0:
+            nxt = d - g * (d - m_prev) / (g - g_prev)
+        else:
+            nxt = d - np.sign(g) * 0.25 * step
+        nxt = float(np.clip(nxt, max(lo_d, d - step), min(hi_d, d + step)))
+        m_prev, g_prev, d = d, g, nxt
+        if abs(d - m_prev) < 1e-4:
+            break
+    return d, trace
 
 
 def lining_at(sim: Simulator, traj: Trajectory, h, increments, projection_time_s: float) -> list[dict]:
