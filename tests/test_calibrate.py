@@ -18,6 +18,8 @@ import pytest
 
 from cli_util import assert_one_error_line, cache, call, work, write_measured_dir  # noqa: F401  (fixtures)
 
+import tolerances as tol
+
 HIDDEN = dict(efficiency=0.85, spread=1.15, rebound_zone=0.225, rebound_concrete=0.05)
 TRAJ = dict(path="straight-circles", speed=0.5, radius=0.2, frequency=3.0, points_per_circle=8, y0=0.0)
 OTHER = dict(path="straight-circles", speed=0.4, radius=0.3, frequency=2.0, points_per_circle=8, y0=0.1)
@@ -124,7 +126,9 @@ def test_rebound_on_concrete_zero_changes_nothing(pair):
     layer = jnp.full(one.shape, 0.01, jnp.float32)
     assert np.array_equal(np.asarray(deposit(dev, sim.layout, tcp, axis, vol, layer0=layer)), one)
     blocks = np.asarray(sc.predict(dev, tcp, axis, vol, jnp.zeros_like(layer), lay=sim.layout))
-    np.testing.assert_allclose(blocks, one, rtol=0, atol=1e-6 * one.max())
+    # two float32 programs for one trajectory's deposit (tests/tolerances.py), over its real steps
+    bound = tol.heightmap(int(np.count_nonzero(np.asarray(vol))))
+    np.testing.assert_allclose(blocks, one, rtol=0, atol=bound * one.max())
 
 
 def test_gradient_matches_float64_finite_differences(flat_scene):
