@@ -150,7 +150,8 @@ class Fit(NamedTuple):
     """A calibration: params (SprayParams, float64 leaves: the prior with the fitted values), values {name: value}
     of every FITTED parameter (held ones at the prior), free (names fitted), se {name: standard error} and
     corr {name: {name: correlation}} of the free ones, held {name: reason}, chi2_reduced, loss_trace (per-face
-    loss per iteration), iterations, n_faces (faces fitted)."""
+    loss per iteration), iterations, n_faces (faces fitted), jacobians (points where the model's Jacobian was
+    evaluated: one forward pass per parameter each; the checks and the covariance reuse the solver's)."""
     params: SprayParams
     values: dict
     free: tuple
@@ -161,6 +162,7 @@ class Fit(NamedTuple):
     loss_trace: list
     iterations: int
     n_faces: int
+    jacobians: int
 
 
 def _bounds(prior, model) -> tuple:
@@ -191,10 +193,11 @@ def _lbfgs_step(z, state, dev, data, prior, free, n_faces, *, lay):
     return optax.apply_updates(z, upd), state, v, g
 
 
-def _lbfgs(sim, data, prior, free_names, z0, n_faces: int, max_iter: int):
+def _lbfgs(sim, jac: _Jacobian, free_names, z0, n_faces: int, max_iter: int):
     """optax L-BFGS from z0 (6,) with the coordinates not in free_names fixed: (z (6,), loss trace)."""
     import jax.numpy as jnp
 
+    data, prior = jac.data, jac.prior
     free = jnp.asarray([1.0 if n in free_names else 0.0 for n in cal.FITTED], jnp.float32)
     lo, hi = _bounds(prior, sim.layout.model)
     z = jnp.asarray(z0, jnp.float32) * free
@@ -210,15 +213,38 @@ def _lbfgs(sim, data, prior, free_names, z0, n_faces: int, max_iter: int):
     return np.asarray(z, np.float64), trace
 
 
-def _gauss_newton(sim, data, prior, free_names, z0, n_faces: int, max_iter: int):
+class _Jacobian:
+    """The weighted residuals and their Jacobian in z (shotsim.calibrate.jacobian, all six columns) at a point
+    z (6,): float64 (r (nf,), J (nf, 6)). The last MEMO_POINTS points are kept: the identifiability checks and
+    the covariance ask for the points the solver evaluated (its start, the prior; its end, the optimum)."""
+
+    MEMO_POINTS = 8
+
+    def __init__(self, sim, data, prior):
+        self.sim, self.data, self.prior = sim, data, prior
+        self.memo, self.evaluations = {}, 0          # float32 bytes of z -> (r, J), oldest first
+
+    def __call__(self, z):
+        import jax.numpy as jnp
+
+        z32 = np.asarray(z, np.float32)
+        key = z32.tobytes()
+        if key in self.memo:
+            self.memo[key] = self.memo.pop(key)      # the newest again
+        else:
+            self.evaluations += 1
+            r, J = cal.jacobian(jnp.asarray(z32), self.sim.dev, self.data, self.prior, lay=self.sim.layout)
+            self.memo[key] = (np.asarray(r, np.float64), np.asarray(J, np.float64))
+            if len(self.memo) > self.MEMO_POINTS:
+                del self.memo[next(iter(self.memo))]
+        return self.memo[key]
+
+
+def _gauss_newton(sim, jac: _Jacobian, free_names, z0, n_faces: int, max_iter: int):
     """Levenberg-Marquardt on the weighted residuals from z0 (6,) with the coordinates not in free_names fixed,
     each step from the Jacobian (forward mode) the identifiability uses: (z (6,), per-face loss trace)."""
-    import jax.numpy as jnp
-
     cols = [cal.FITTED.index(n) for n in free_names]
-    lo, hi = _bounds(prior, sim.layout.model)
-    jac = lambda z: (np.asarray(x, np.float64) for x in cal.jacobian(jnp.asarray(z, jnp.float32), sim.dev, data,
-                                                                     prior, lay=sim.layout))
+    lo, hi = _bounds(jac.prior, sim.layout.model)
     z = np.asarray(z0, np.float64).copy()
     r, J = jac(z)
     cost, lam, trace = 0.5 * float(r @ r), 1e-3, []
@@ -243,13 +269,11 @@ def _gauss_newton(sim, data, prior, free_names, z0, n_faces: int, max_iter: int)
     return z, trace
 
 
-def _identify(sim, data, prior, names, z, n_faces: int) -> dict:
+def _identify(jac: _Jacobian, names, z, n_faces: int) -> dict:
     """shotsim.calibrate.unidentifiable over `names` at z (6,)."""
-    import jax.numpy as jnp
-
-    r, J = cal.jacobian(jnp.asarray(z, jnp.float32), sim.dev, data, prior, lay=sim.layout)
+    r, J = jac(z)
     cols = [cal.FITTED.index(n) for n in names]
-    return cal.unidentifiable(np.asarray(J, np.float64)[:, cols], np.asarray(r, np.float64), n_faces, tuple(names))
+    return cal.unidentifiable(J[:, cols], r, n_faces, tuple(names))
 
 
 def fit_params(sim, steps, meas: Measured, *, prior: SprayParams | None = None, fitted=cal.FITTED, mask=None,
@@ -262,8 +286,6 @@ def fit_params(sim, steps, meas: Measured, *, prior: SprayParams | None = None, 
     if method not in METHODS:
         raise CalibrationError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     solve = _gauss_newton if method == "gauss-newton" else _lbfgs
-    import jax.numpy as jnp
-
     prior = prior if prior is not None else SprayParams.of()
     prior = SprayParams.of(**{k: np.asarray(getattr(prior, k)) for k in PARAM_DEFAULTS})
     use = meas.mask if mask is None else (meas.mask & mask)
@@ -271,27 +293,28 @@ def fit_params(sim, steps, meas: Measured, *, prior: SprayParams | None = None, 
     if n < 2 * len(fitted):
         raise CalibrationError(f"only {n} measured faces to fit {len(fitted)} parameters on")
     data = calib_data(sim, steps, meas.thickness_m, meas.sigma_m, use, layer0_m)
+    jac = _Jacobian(sim, data, prior)
     held = {k: "not fitted" for k in cal.FITTED if k not in fitted}
-    held.update(_identify(sim, data, prior, fitted, np.zeros(6), n))
+    held.update(_identify(jac, fitted, np.zeros(6), n))
     trace, z = [], np.zeros(6)
     for _ in range(3):                         # fit, check at the optimum, refit if a parameter drops out
         free = tuple(p for p in cal.FITTED if p not in held)
-        z, tr = solve(sim, data, prior, free, z, n, max_iter)
+        z, tr = solve(sim, jac, free, z, n, max_iter)
         trace += tr
-        more = _identify(sim, data, prior, free, z, n)
+        more = _identify(jac, free, z, n)
         if not more:
             break
         held.update({k: v + " at the optimum" for k, v in more.items()})
     free = tuple(p for p in cal.FITTED if p not in held)
     z = z * np.array([p in free for p in cal.FITTED])
-    r, J = cal.jacobian(jnp.asarray(z, jnp.float32), sim.dev, data, prior, lay=sim.layout)
+    r, J = jac(z)
     cols = [cal.FITTED.index(p) for p in free]
-    se, corr, s2 = cal.covariance(np.asarray(J, np.float64)[:, cols], np.asarray(r, np.float64), n, free)
+    se, corr, s2 = cal.covariance(J[:, cols], r, n, free)
     values = cal.fitted_values(z, prior)
     params = SprayParams.of(thickness_coeffs=np.asarray(prior.thickness_coeffs), **values)
     return Fit(params, values, free, dict(zip(free, map(float, se))),
                {a: {b: float(corr[i, j]) for j, b in enumerate(free)} for i, a in enumerate(free)},
-               held, float(s2), trace, len(trace), n)
+               held, float(s2), trace, len(trace), n, jac.evaluations)
 
 
 def calibration_model(base: SprayModel | None = None) -> SprayModel:
@@ -389,7 +412,7 @@ def calibrate_dir(run_dir: str, measured_dir: str, out_dir: str, *, model: Spray
     fit = fit_params(sim, rs.steps, meas, prior=prior, method=method)
     h_fit, h_prior = (predict_layer(sim, rs.steps, p) for p in (fit.params, prior))
     fit_doc = {k: getattr(fit, k) for k in ("values", "free", "se", "corr", "held", "chi2_reduced", "iterations",
-                                            "n_faces")}
+                                            "n_faces", "jacobians")}
     doc = {"measured": os.path.abspath(measured_dir), "run": os.path.abspath(run_dir), "log": rs.log,
            "fit": fit_doc,
            "in_sample": {"fitted": cell_errors(rs.scene, h_fit, meas.thickness_m, meas.mask),

@@ -13,6 +13,7 @@ The checker is run on the project, and on trees with deliberate bad imports to s
 from __future__ import annotations
 
 import ast
+import functools
 import shutil
 from pathlib import Path
 
@@ -146,8 +147,14 @@ def violations(root: Path) -> list[str]:
     return bad
 
 
+@functools.cache
+def project_violations() -> tuple:
+    """violations(ROOT), read once per process (the source tree does not change during the run)."""
+    return tuple(violations(ROOT))
+
+
 def test_project_layering():
-    assert violations(ROOT) == []
+    assert project_violations() == ()
 
 
 def _tree(root: Path, files: dict) -> Path:
@@ -187,11 +194,11 @@ def test_checker_reports_every_kind_of_bad_import(tmp_path):
 def test_checker_fails_on_one_bad_import_in_a_copy_of_the_project(tmp_path):
     for pkg in PKGS:
         shutil.copytree(ROOT / pkg, tmp_path / pkg, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-    assert violations(tmp_path) == violations(ROOT)
+    assert tuple(violations(tmp_path)) == project_violations()
     target = tmp_path / "results" / "analysis.py"
     lines = target.read_text().splitlines()
     target.write_text("\n".join(lines + ["from shotsim_cli.main import main  # a deliberate bad import", ""]))
-    new = sorted(set(violations(tmp_path)) - set(violations(ROOT)))
+    new = sorted(set(violations(tmp_path)) - set(project_violations()))
     where = f"results/analysis.py:{len(lines) + 1}"
     assert len(new) == 2 and new[1] == f"{where}: library results imports shotsim_cli", new
     assert new[0].startswith("cycle between ") and f"results->shotsim_cli ({where})" in new[0], new
