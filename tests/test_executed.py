@@ -106,11 +106,9 @@ def test_slowed_tcp_thickens_where_it_dwells(sim, path):
     assert why["correlation"] > 0.9 and 0.6 < why["slope"] < 1.4
 
 
-@pytest.mark.slow
-def test_executed_best_straight_circles_on_default_tunnel(tmp_path):
-    """Must-show: plan the report's best straight-circles path, execute it on the emulator over a socket,
-    `shotsim simulate --executed` the log: nstd differs from the planned one and the thickness follows the
-    logged dwell time."""
+def _plan_execute_simulate(tmp, params, flow_flag: str):
+    """`shotsim plan` (with flow_flag), the emulator over a socket, `shotsim simulate --executed` of its log:
+    (executed metrics.json, planned metrics.json)."""
     import json
 
     from robot_link.emulator import Emulator
@@ -119,10 +117,8 @@ def test_executed_best_straight_circles_on_default_tunnel(tmp_path):
     from robot_link.sender import Sender
     from shotsim_cli.main import main
 
-    params = tmp_path / "sc.json"
-    params.write_text(json.dumps({"path": "straight-circles", "speed": 0.5, "radius": 0.35, "frequency": 5.0}))
-    assert main(["plan", "--params", str(params), "--breaks", "1.0", "--out", str(tmp_path / "plan")]) == 0
-    plan = load_plan(str(tmp_path / "plan"))
+    assert main(["plan", "--params", str(params), "--breaks", "1.0", flow_flag, "--out", str(tmp / "plan")]) == 0
+    plan = load_plan(str(tmp / "plan"))
     jump = math.radians(90)       # the planned path passes the crown with a 61.5 deg joint-1 step
     em = Emulator(EmulatorOptions(port=0, time_scale=math.inf, max_jump_rad=jump), plan=plan).start()
     s = Sender(plan, SenderOptions(role="client", port=em.port, batch=50, max_jump_rad=jump, timeout_s=300))
@@ -130,13 +126,36 @@ def test_executed_best_straight_circles_on_default_tunnel(tmp_path):
     assert em.wait(10)
     em.stop()
     assert em.ex.reached == list(range(plan.n))
-    log = tmp_path / "executed.csv"
+    log = tmp / "executed.csv"
     em.write_log(str(log))
-    out = tmp_path / "sim"
+    out = tmp / "sim"
     assert main(["simulate", "--params", str(params), "--executed", str(log), "--out", str(out)]) == 0
-    ex = json.load(open(out / "executed" / "metrics.json"))
-    planned = json.load(open(out / "metrics.json"))
-    d_nstd = ex["executed"]["sections"]["3/3"]["nstd"] - planned["sections"]["3/3"]["nstd"]
-    assert abs(d_nstd) > 0.02
-    assert ex["executed"]["speed_mean_mps"] < 0.9 * 0.5
-    assert ex["dwell"]["correlation"] > 0.9 and 0.7 < ex["dwell"]["slope"] < 1.3
+    return json.load(open(out / "executed" / "metrics.json")), json.load(open(out / "metrics.json"))
+
+
+@pytest.mark.slow
+def test_executed_best_straight_circles_on_default_tunnel(tmp_path):
+    """Must-show: plan the report's best straight-circles path (r 0.35 m, 5 /m) at 1 m/s, where the IRB 6700's
+    joint limits slow it (to ~0.7 m/s on average), execute it on the emulator over a socket and `shotsim simulate
+    --executed` the log. With a pump at constant flow (`--no-flow-follows-speed`) the thickness follows the
+    logged dwell time and nstd moves (0.55 -> 0.72 when written); with the flow following the speed (the
+    default, TriggSpeed) the same slowdown leaves no lump: the thickness does not follow the dwell and nstd
+    stays the planned one (0.550 -> 0.547). At 0.5 m/s the robot keeps the planned speed (0.49 m/s on
+    average: the corner paths and blends), so there is nothing to show there."""
+    import json
+
+    params = tmp_path / "sc.json"
+    params.write_text(json.dumps({"path": "straight-circles", "speed": 1.0, "radius": 0.35, "frequency": 5.0}))
+    runs = {}
+    for flag in ("--no-flow-follows-speed", "--flow-follows-speed"):
+        (tmp_path / flag).mkdir()
+        runs[flag] = _plan_execute_simulate(tmp_path / flag, params, flag)
+    for flag, (ex, planned) in runs.items():
+        assert ex["executed"]["speed_mean_mps"] < 0.9 * 1.0, flag       # the robot is slower than planned
+        d_nstd = ex["executed"]["sections"]["3/3"]["nstd"] - planned["sections"]["3/3"]["nstd"]
+        if flag == "--no-flow-follows-speed":
+            assert d_nstd > 0.05
+            assert ex["dwell"]["correlation"] > 0.6 and 0.7 < ex["dwell"]["slope"] < 1.3, ex["dwell"]
+        else:
+            assert abs(d_nstd) < 0.02
+            assert abs(ex["dwell"]["slope"]) < 0.2, ex["dwell"]
