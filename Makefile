@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 DEMO_STAMP := $(VENV)/.installed-demo
 TEST_STAMP := $(VENV)/.installed-test
 
-.PHONY: demo test test-isa bench rapid-check clean
+.PHONY: demo test test-isa test-slow bench rapid-check clean
 
 # The installer is uv (from PyPI, into the venv by pip): it resolves the same versions as pip from
 # pyproject.toml and installs and byte-compiles them on every core (pip compiles on one); without the
@@ -69,6 +69,13 @@ test-isa: $(TEST_STAMP)
 		XLA_FLAGS="$$flags" $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder $(ISA_TESTS); \
 	done
 	$(BIN)/python bench/isa_metrics.py --sample 48 --check 1e-4
+
+# the opt-in tests marked slow (pyproject.toml: the default-tunnel reference cases, the demo end to end, the
+# executed must-show over a socket, the zoom line search, bench/gpu.sh on the CPU, dense IK; ~8 min on 2 cores):
+# outside `make test`, which must stay within its time; run them before a release
+test-slow: $(TEST_STAMP)
+	$(BYTECODE)
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m slow
 
 bench: $(DEMO_STAMP)
 	$(BIN)/python bench/kernel.py

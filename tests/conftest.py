@@ -52,10 +52,9 @@ HEAVY_FIRST = ("test_calibrate.py", "test_section_schedule.py", "test_grad_sweep
                "test_schedule_sweep.py", "test_lining_objective.py", "test_sweeps.py", "test_objective.py",
                "test_measure.py", "test_ros_industrial.py", "test_concrete_objective.py", "test_results_cli.py",
                "test_kernel.py",
-               "test_examples.py", "test_compile_cache.py", "test_lining.py", "test_cli.py", "test_paths_metrics.py",
-               "test_touchup.py", "test_schedule.py", "test_report_html.py", "test_executable.py", "test_view.py",
-               "test_spray_params.py", "test_sweep_pipeline.py", "test_cli_style.py", "test_sweep_cli.py",
-               "test_lining_cli.py", "test_scanner.py", "test_scene_build.py", "test_device.py", "test_emulator.py")
+               "test_examples.py", "test_compile_cache.py", "test_lining.py", "test_cli.py", "test_paths_metrics.py", "test_schedule.py",
+               "test_report_html.py", "test_executable.py", "test_view.py", "test_cli_style.py", "test_sweep_cli.py",
+               "test_lining_cli.py", "test_scene_build.py", "test_device.py", "test_emulator.py")
 # ... and files that run last because they reuse what the others compiled (the session's XLA cache is shared by
 # the workers): test_offset.py takes ~11 s at the end, ~50 s when it runs beside the CLI files that compile
 # the same batch kernels and offset objective on the 2 m mesh.
