@@ -56,8 +56,9 @@ HEAVY_FIRST = ("test_calibrate.py", "test_section_schedule.py", "test_grad_sweep
                "test_report_html.py", "test_executable.py", "test_view.py", "test_cli_style.py", "test_sweep_cli.py",
                "test_lining_cli.py", "test_scene_build.py", "test_device.py", "test_emulator.py")
 # ... and files that run last because they reuse what the others compiled (the session's XLA cache is shared by
-# the workers): test_offset.py takes ~11 s at the end, ~50 s when it runs beside the CLI files that compile
-# the same batch kernels and offset objective on the 2 m mesh.
+# the workers): test_offset.py takes 11-28 s at the end (28 s in the profile of BENCHMARKS.md "Test suite",
+# 2026-12-25 afternoon), ~50 s when it runs beside the CLI files that compile the same batch kernels and offset
+# objective on the 2 m mesh.
 LAST = ("test_offset.py",)
 
 
