@@ -92,7 +92,7 @@ def test_recovers_the_identifiable_parameters(pair):
         assert "not separable" in why or "not determined" in why
     assert fit.chi2_reduced == pytest.approx(1.0, abs=0.1)       # the noise the pair was made with
     # the identifiability checks at the prior and the optimum and the covariance reuse the solver's Jacobians at
-    # its start and end: one evaluation per trial step and one for the start, fewer than the iterations counted
+    # its start and end: one evaluation per trial step and one for the start, at most the iterations counted
     assert 2 <= fit.jacobians <= fit.iterations, (fit.jacobians, fit.iterations)
     assert all(abs(v) <= 1.0 for row in fit.corr.values() for v in row.values())
 
